@@ -114,6 +114,7 @@ static void fill_command(struct bus_command *m)
 	m->n_motions = 500;
 	m->theta_t_deg = 15;
 	m->apply_latency = 1;
+	m->flags = BUS_FLAG_FORCE | BUS_FLAG_ESTIMATE_OFFSET;
 }
 
 /* ---- receiver ---- */
@@ -319,6 +320,7 @@ static void test_hostile_length_fields(void **state)
 	at = put(m, at, 500, 4);
 	at = put(m, at, 0, 8);
 	at = put(m, at, 0, 1);
+	at = put(m, at, 0, 4);
 	assert_int_equal(bus_decode(BUS_T_COMMAND, m, (uint32_t)at, &out), EC_ECAPACITY);
 	/* shorten it by one: fits exactly */
 	at = 25;
@@ -329,6 +331,7 @@ static void test_hostile_length_fields(void **state)
 	at = put(m, at, 500, 4);
 	at = put(m, at, 0, 8);
 	at = put(m, at, 0, 1);
+	at = put(m, at, 0, 4);
 	assert_int_equal(bus_decode(BUS_T_COMMAND, m, (uint32_t)at, &out), EC_OK);
 	assert_int_equal(strlen(out.selection), BUS_ID_LEN - 1);
 	assert_int_equal(out.request_id, 77);
@@ -444,10 +447,16 @@ static void test_partial_decode_keeps_request_id(void **state)
 	uint8_t buf[4096];
 	int n = encode(BUS_T_COMMAND, &cmd, buf, sizeof buf);
 	static union bus_any out;
-	assert_int_equal(decode_partial(BUS_T_COMMAND, buf, (uint32_t)n - 3, &out), EC_EPROTO);
+	/* cut inside apply_latency (the flags after it are gone too) */
+	assert_int_equal(decode_partial(BUS_T_COMMAND, buf, (uint32_t)n - 5, &out), EC_EPROTO);
 	assert_int_equal(out.command.request_id, cmd.request_id);
 	assert_int_equal(out.command.verb, BUS_CMD_CALIBRATE);
 	assert_int_equal(out.command.apply_latency, 0);   /* after the fault: zero */
+	assert_int_equal(out.command.flags, 0);
+	/* cut inside the flags */
+	assert_int_equal(decode_partial(BUS_T_COMMAND, buf, (uint32_t)n - 3, &out), EC_EPROTO);
+	assert_int_equal(out.command.apply_latency, 1);
+	assert_int_equal(out.command.flags, 0);
 }
 
 static void test_argument_errors(void **state)

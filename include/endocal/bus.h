@@ -66,6 +66,12 @@ enum bus_verb {
 	BUS_CMD_CLEAR = 5,
 	BUS_CMD_GET_RESULT = 6,
 	BUS_CMD_ESTIMATE_LATENCY = 7,
+	BUS_CMD_RECHECK = 8,
+};
+/* Command flags (command.lcm), bits of bus_command.flags. */
+enum bus_command_flag {
+	BUS_FLAG_FORCE = 1,            /* CALIBRATE: save even below the acceptance limits */
+	BUS_FLAG_ESTIMATE_OFFSET = 2,  /* CALIBRATE: estimate the time offset together with X */
 };
 
 struct bus_tool {
@@ -140,6 +146,7 @@ struct bus_command {
 	int32_t n_motions;            /* 0: default */
 	double theta_t_deg;           /* 0: default */
 	int apply_latency;
+	int32_t flags;                /* enum bus_command_flag bits */
 };
 
 /* ENDOCAL_RESULT. */

@@ -47,7 +47,9 @@ _Static_assert(BUS_CMD_START_COLLECT == ENDOCAL_COMMAND_START_COLLECT &&
 		       BUS_CMD_STOP_COLLECT == ENDOCAL_COMMAND_STOP_COLLECT &&
 		       BUS_CMD_CALIBRATE == ENDOCAL_COMMAND_CALIBRATE && BUS_CMD_CANCEL == ENDOCAL_COMMAND_CANCEL &&
 		       BUS_CMD_CLEAR == ENDOCAL_COMMAND_CLEAR && BUS_CMD_GET_RESULT == ENDOCAL_COMMAND_GET_RESULT &&
-		       BUS_CMD_ESTIMATE_LATENCY == ENDOCAL_COMMAND_ESTIMATE_LATENCY,
+		       BUS_CMD_ESTIMATE_LATENCY == ENDOCAL_COMMAND_ESTIMATE_LATENCY &&
+		       BUS_CMD_RECHECK == ENDOCAL_COMMAND_RECHECK && BUS_FLAG_FORCE == ENDOCAL_COMMAND_FORCE &&
+		       BUS_FLAG_ESTIMATE_OFFSET == ENDOCAL_COMMAND_ESTIMATE_OFFSET,
 	       "verbs");
 
 /* ---- small helpers ---- */
@@ -175,7 +177,7 @@ static int enc_command(const struct bus_command *m, void *buf, int cap)
 	if (!terminated(m->selection, BUS_ID_LEN))
 		return EC_EARG;
 	endocal_command e = {m->utime,      m->request_id,      (int8_t)m->verb, STR(m->selection),
-			     m->n_motions, m->theta_t_deg, (int8_t)(m->apply_latency != 0)};
+			     m->n_motions, m->theta_t_deg, (int8_t)(m->apply_latency != 0), m->flags};
 	if (endocal_command_encoded_size(&e) > cap)
 		return EC_ECAPACITY;
 	return endocal_command_encode(buf, 0, cap, &e);
@@ -439,6 +441,7 @@ static void dec_command(struct rd *r, struct bus_command *m)
 	m->n_motions = rd_i32(r);
 	m->theta_t_deg = rd_f64(r);
 	m->apply_latency = rd_i8(r) != 0;
+	m->flags = rd_i32(r);
 }
 
 static void dec_result(struct rd *r, struct bus_result *m)

@@ -13,6 +13,9 @@
 #include <stdio.h>
 #include <string.h>
 
+/* the bus_command_flag bits cmd_calibrate acts on; others are refused (EC_EARG) */
+#define CALIBRATE_FLAGS_KNOWN 0
+
 /* ---- publishing ---- */
 
 static void publish_result(struct daemon *d, const struct bus_result *r)
@@ -130,6 +133,11 @@ static void cmd_calibrate(struct daemon *d, const struct bus_command *c)
 	if (!q) {
 		answer(d, c->request_id, c->verb, EC_ESTATE, "calibrate: the worker is busy with request %lld",
 		       (long long)d->job_request_id);
+		return;
+	}
+	if (c->flags & ~CALIBRATE_FLAGS_KNOWN) {
+		answer(d, c->request_id, c->verb, EC_EARG, "calibrate: flags 0x%x not understood by this daemon",
+		       (unsigned)(c->flags & ~CALIBRATE_FLAGS_KNOWN));
 		return;
 	}
 	calib_options_default(&q->opt);
