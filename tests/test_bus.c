@@ -231,6 +231,66 @@ static int encode(enum bus_type type, const void *m, uint8_t *buf, int cap)
 	return n;
 }
 
+/* ---- ENDOCAL_CHECK ---- */
+
+static void fill_check(struct bus_check *m)
+{
+	memset(m, 0, sizeof *m);
+	m->utime = 1700000000654321;
+	m->t_mono_ns = 123456789012345;
+	m->sequence = 4242;
+	m->overlay_err_mm = 6.25;
+	m->reproj_err_px = NAN;   /* no corners: NaN travels as it is */
+	m->rot_err_deg = 5.125;
+	m->holds = 0;
+	m->state = BUS_CHECK_BROKEN;
+	snprintf(m->message, sizeof m->message, "calibration no longer holds (overlay %.1f mm): recalibrate", 6.3);
+}
+
+static void test_check_roundtrip_and_faults(void **state)
+{
+	(void)state;
+	static struct bus_check m, out;
+	fill_check(&m);
+	/* over the bus, to a subscriber */
+	struct bus b;
+	assert_int_equal(bus_open(&b, "memq://"), EC_OK);
+	static struct rx r;
+	memset(&r, 0, sizeof r);
+	assert_int_equal(bus_subscribe(&b, BUS_CH_CHECK, BUS_T_CHECK, on_msg, &r), EC_OK);
+	assert_int_equal(bus_publish_check(&b, BUS_CH_CHECK, &m), EC_OK);
+	assert_int_equal(bus_handle(&b), EC_OK);
+	assert_int_equal(r.calls, 1);
+	assert_int_equal(r.last_status, EC_OK);
+	assert_memory_equal(&r.last.check, &m, sizeof m);
+	/* the generated decoder reads what we wrote (the wire format is LCM's) */
+	static uint8_t buf[BUS_MSG_MAX];
+	int n = encode(BUS_T_CHECK, &m, buf, sizeof buf);
+	endocal_check g;
+	assert_int_equal(endocal_check_decode(buf, 0, n, &g), n);
+	assert_int_equal(g.sequence, 4242);
+	assert_true(isnan(g.reproj_err_px));
+	assert_double_equal(g.overlay_err_mm, 6.25, 0);
+	assert_int_equal(g.state, ENDOCAL_CHECK_BROKEN);
+	assert_string_equal(g.message, m.message);
+	endocal_check_decode_cleanup(&g);
+	/* cut anywhere: a protocol error, output untouched */
+	for (int len = 0; len < n; len++) {
+		memset(&out, GUARD, sizeof out);
+		assert_int_equal(bus_decode(BUS_T_CHECK, buf, (uint32_t)len, &out), EC_EPROTO);
+		assert_int_equal(((uint8_t *)&out)[0], GUARD);
+	}
+	/* not a check: another type's fingerprint */
+	static struct bus_result res;
+	fill_result(&res);
+	int nr = encode(BUS_T_RESULT, &res, buf, sizeof buf);
+	assert_int_equal(bus_decode(BUS_T_CHECK, buf, (uint32_t)nr, &out), EC_EPROTO);
+	/* an unterminated message is refused before encoding */
+	memset(m.message, 'x', sizeof m.message);
+	assert_int_equal(bus_publish_check(&b, BUS_CH_CHECK, &m), EC_EARG);
+	bus_close(&b);
+}
+
 static void test_truncation_at_every_offset(void **state)
 {
 	(void)state;
@@ -531,6 +591,7 @@ int main(void)
 	const struct CMUnitTest tests[] = {
 		cmocka_unit_test(test_roundtrip_all_types),
 		cmocka_unit_test(test_truncation_at_every_offset),
+		cmocka_unit_test(test_check_roundtrip_and_faults),
 		cmocka_unit_test(test_wrong_fingerprint),
 		cmocka_unit_test(test_hostile_length_fields),
 		cmocka_unit_test(test_random_and_flipped),

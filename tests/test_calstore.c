@@ -208,6 +208,39 @@ static void test_parse_errors(void **state)
 	assert_int_equal(calstore_parse(text, full, NULL, NULL, NULL), EC_EARG);
 }
 
+/* G (the live check's reference): saved bit-exactly, optional for older files, both
+ * keys or neither */
+static void test_grid_pose(void **state)
+{
+	(void)state;
+	struct calstore_record r = record(2), out;
+	r.have_G = 1;
+	r.G.q = ec_quat_normalize((struct ec_quat){-0.3, 0.5, 0.1, -0.7});   /* w < 0: written as -q */
+	r.G.t = (struct ec_vec3){-120.25, 33.0 / 7.0, 1234.5};
+	assert_int_equal(calstore_format(&r, text, sizeof text, &text_len), EC_OK);
+	assert_int_equal(calstore_parse(text, text_len, NULL, &out, NULL), EC_OK);
+	assert_int_equal(out.have_G, 1);
+	assert_memory_equal(&out.G.t, &r.G.t, sizeof r.G.t);
+	assert_true(ec_pose_rot_diff_deg(out.G, r.G) < 1e-9);
+	assert_true(out.G.q.w >= 0);
+	/* a file written before G existed still loads, without it */
+	formatted(2);
+	assert_non_null(strstr(text, "\"q_wxyz\""));
+	assert_null(strstr(text, "grid_q_wxyz"));
+	memset(&out, 0x5a, sizeof out);
+	assert_int_equal(calstore_parse(text, text_len, NULL, &out, NULL), EC_OK);
+	assert_int_equal(out.have_G, 0);
+	/* one key without the other, or a G that is not a rotation: refused, named */
+	assert_int_equal(calstore_format(&r, text, sizeof text, &text_len), EC_OK);
+	edit("\"grid_t_mm\"", "\"grid_t_mmX\"");
+	expect_parse_error(EC_EPARSE, "grid_t_mm");
+	assert_int_equal(calstore_format(&r, text, sizeof text, &text_len), EC_OK);
+	edit("\"grid_q_wxyz\": [", "\"grid_q_wxyz\": [3");
+	expect_parse_error(EC_EPARSE, "grid_q_wxyz");
+	r.G.q.w = 2;
+	assert_int_equal(calstore_format(&r, text, sizeof text, &text_len), EC_ENUMERIC);
+}
+
 static void test_format_errors(void **state)
 {
 	(void)state;
@@ -375,6 +408,7 @@ int main(void)
 		cmocka_unit_test_setup_teardown(test_roundtrip_and_backup, setup, teardown),
 		cmocka_unit_test(test_parse_errors),
 		cmocka_unit_test(test_format_errors),
+		cmocka_unit_test(test_grid_pose),
 		cmocka_unit_test_setup_teardown(test_save_and_load_system_errors, setup, teardown),
 		cmocka_unit_test_setup_teardown(test_failed_write_leaves_nothing, setup, teardown),
 		cmocka_unit_test_setup_teardown(test_sigkill_during_saves, setup, teardown),

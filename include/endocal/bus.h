@@ -19,7 +19,7 @@
  * functions may be called concurrently on the same struct bus.
  *
  * Channels (DESIGN.md): ENDOCAL_TRACKER, _CAMERA, _PAIR, _STATUS (out, 1 Hz),
- * _COMMAND (in), _RESULT (out).
+ * _COMMAND (in), _RESULT (out), _CHECK (out, per pair while a calibration is loaded).
  */
 #ifndef ENDOCAL_BUS_H
 #define ENDOCAL_BUS_H
@@ -34,6 +34,7 @@
 #define BUS_CH_STATUS "ENDOCAL_STATUS"
 #define BUS_CH_COMMAND "ENDOCAL_COMMAND"
 #define BUS_CH_RESULT "ENDOCAL_RESULT"
+#define BUS_CH_CHECK "ENDOCAL_CHECK"
 
 /* Default URL: multicast that never leaves the host (ttl=0). */
 #define BUS_DEFAULT_URL "udpm://239.255.76.67:7667?ttl=0"
@@ -171,6 +172,22 @@ struct bus_result {
 	double metric_value[BUS_MAX_METRICS];
 };
 
+/* Live check states (check.lcm; check.h's enum check_state). */
+enum bus_check_state { BUS_CHECK_HOLDS = 1, BUS_CHECK_ABOVE = 2, BUS_CHECK_BROKEN = 3, BUS_CHECK_RECHECKING = 4 };
+
+/* ENDOCAL_CHECK: the calibration in force against one pair (check.h). */
+struct bus_check {
+	int64_t utime;
+	int64_t t_mono_ns;       /* image time of the pair, CLOCK_MONOTONIC ns */
+	int64_t sequence;
+	double overlay_err_mm;
+	double reproj_err_px;    /* NaN when the image's corners were not available */
+	double rot_err_deg;
+	int holds;
+	int state;               /* enum bus_check_state */
+	char message[BUS_TEXT_LEN];
+};
+
 enum bus_type {
 	BUS_T_TRACKER = 1,
 	BUS_T_CAMERA,
@@ -178,6 +195,7 @@ enum bus_type {
 	BUS_T_STATUS,
 	BUS_T_COMMAND,
 	BUS_T_RESULT,
+	BUS_T_CHECK,
 };
 
 /*
@@ -198,6 +216,7 @@ union bus_any {
 	struct bus_status status;
 	struct bus_command command;
 	struct bus_result result;
+	struct bus_check check;
 };
 
 struct bus_sub {
@@ -255,6 +274,7 @@ int bus_publish_pair(struct bus *b, const char *channel, const struct bus_pose_p
 int bus_publish_status(struct bus *b, const char *channel, const struct bus_status *m);
 int bus_publish_command(struct bus *b, const char *channel, const struct bus_command *m);
 int bus_publish_result(struct bus *b, const char *channel, const struct bus_result *m);
+int bus_publish_check(struct bus *b, const char *channel, const struct bus_check *m);
 
 /* Publishes data as it is, without encoding (replaying logs; tests of the daemon's
  * handling of malformed input). Returns EC_OK, EC_EARG (NULL, not open), EC_ECAPACITY

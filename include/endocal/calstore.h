@@ -28,6 +28,10 @@
  *   pairs_used, motions_total, motions_used, latency_ns
  *   quality.{rot_rms_deg, trans_rms_mm, g_rot_rms_deg, g_trans_rms_mm,
  *            rel_trans_pct, rel_quat_norm, cond, calib_ms}
+ *   grid_q_wxyz, grid_t_mm  G = T_tracker_from_grid estimated with X (the live check's
+ *                         reference, check.h), written like q_wxyz/t_mm; optional: files
+ *                         saved before it existed load with have_G = 0 (both keys or
+ *                         neither; a G that is not a unit quaternion is refused)
  *
  * Not thread-hostile: no global state. Library code: nothing printed, errors come back
  * in struct calstore_error with the file and, for content errors, line/column/key.
@@ -64,6 +68,8 @@ struct calstore_record {
 	uint32_t pairs_used, motions_total, motions_used;
 	int64_t latency_ns;            /* camera-to-tracker latency the pairs were made with */
 	struct calstore_quality quality;
+	int have_G;                    /* 1: G below is saved (files before it: 0) */
+	struct ec_pose G;              /* T_tracker_from_grid, unit q, mm */
 };
 
 struct calstore_error {

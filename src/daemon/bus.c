@@ -26,6 +26,7 @@
 #include <time.h>
 
 #include "endocal/endocal_camera_pose.h"
+#include "endocal/endocal_check.h"
 #include "endocal/endocal_command.h"
 #include "endocal/endocal_pose_pair.h"
 #include "endocal/endocal_result.h"
@@ -51,6 +52,9 @@ _Static_assert(BUS_CMD_START_COLLECT == ENDOCAL_COMMAND_START_COLLECT &&
 		       BUS_CMD_RECHECK == ENDOCAL_COMMAND_RECHECK && BUS_FLAG_FORCE == ENDOCAL_COMMAND_FORCE &&
 		       BUS_FLAG_ESTIMATE_OFFSET == ENDOCAL_COMMAND_ESTIMATE_OFFSET,
 	       "verbs");
+_Static_assert(BUS_CHECK_HOLDS == ENDOCAL_CHECK_HOLDS && BUS_CHECK_ABOVE == ENDOCAL_CHECK_ABOVE &&
+		       BUS_CHECK_BROKEN == ENDOCAL_CHECK_BROKEN && BUS_CHECK_RECHECKING == ENDOCAL_CHECK_RECHECKING,
+	       "check states");
 
 /* ---- small helpers ---- */
 
@@ -228,6 +232,18 @@ static int enc_result(const struct bus_result *m, void *buf, int cap)
 	return endocal_result_encode(buf, 0, cap, &e);
 }
 
+static int enc_check(const struct bus_check *m, void *buf, int cap)
+{
+	if (!terminated(m->message, BUS_TEXT_LEN))
+		return EC_EARG;
+	endocal_check e = {m->utime,       m->t_mono_ns,         m->sequence,      m->overlay_err_mm,
+			   m->reproj_err_px, m->rot_err_deg,     (int8_t)(m->holds != 0), (int8_t)m->state,
+			   STR(m->message)};
+	if (endocal_check_encoded_size(&e) > cap)
+		return EC_ECAPACITY;
+	return endocal_check_encode(buf, 0, cap, &e);
+}
+
 int bus_encode(enum bus_type type, const void *m, void *buf, int cap)
 {
 	if (!m || !buf || cap <= 0)
@@ -240,6 +256,7 @@ int bus_encode(enum bus_type type, const void *m, void *buf, int cap)
 	case BUS_T_STATUS: n = enc_status(m, buf, cap); break;
 	case BUS_T_COMMAND: n = enc_command(m, buf, cap); break;
 	case BUS_T_RESULT: n = enc_result(m, buf, cap); break;
+	case BUS_T_CHECK: n = enc_check(m, buf, cap); break;
 	default: return EC_EARG;
 	}
 	/* the generated encoder returns -1 only when out of room, checked above */
@@ -475,6 +492,20 @@ static void dec_result(struct rd *r, struct bus_result *m)
 		m->n_metrics = n;
 }
 
+static void dec_check(struct rd *r, struct bus_check *m)
+{
+	rd_hash(r, __endocal_check_get_hash());
+	m->utime = rd_i64(r);
+	m->t_mono_ns = rd_i64(r);
+	m->sequence = rd_i64(r);
+	m->overlay_err_mm = rd_f64(r);
+	m->reproj_err_px = rd_f64(r);
+	m->rot_err_deg = rd_f64(r);
+	m->holds = rd_i8(r) != 0;
+	m->state = rd_i8(r);
+	rd_str(r, m->message, BUS_TEXT_LEN);
+}
+
 /* Decodes into out (zeroed first); on a fault out keeps the fields read before it.
  * A field read after the fault reads as 0 (be() returns 0), so it stays zero. */
 static int decode_partial(enum bus_type type, const void *data, uint32_t size, union bus_any *out)
@@ -488,6 +519,7 @@ static int decode_partial(enum bus_type type, const void *data, uint32_t size, u
 	case BUS_T_STATUS: dec_status(&r, &out->status); break;
 	case BUS_T_COMMAND: dec_command(&r, &out->command); break;
 	case BUS_T_RESULT: dec_result(&r, &out->result); break;
+	case BUS_T_CHECK: dec_check(&r, &out->check); break;
 	default: return EC_EARG;
 	}
 	if (!r.err && r.off != r.n)
@@ -504,6 +536,7 @@ static size_t type_size(enum bus_type type)
 	case BUS_T_STATUS: return sizeof(struct bus_status);
 	case BUS_T_COMMAND: return sizeof(struct bus_command);
 	case BUS_T_RESULT: return sizeof(struct bus_result);
+	case BUS_T_CHECK: return sizeof(struct bus_check);
 	}
 	return 0;
 }
@@ -634,6 +667,11 @@ int bus_publish_command(struct bus *b, const char *channel, const struct bus_com
 int bus_publish_result(struct bus *b, const char *channel, const struct bus_result *m)
 {
 	return publish(b, channel, BUS_T_RESULT, m);
+}
+
+int bus_publish_check(struct bus *b, const char *channel, const struct bus_check *m)
+{
+	return publish(b, channel, BUS_T_CHECK, m);
 }
 
 int bus_publish_raw(struct bus *b, const char *channel, const void *data, uint32_t n)

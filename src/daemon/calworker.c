@@ -83,6 +83,14 @@ static void do_calibrate(struct calworker *w)
 		c->quality.rel_trans_pct = p->rel.trans_pct_mean;
 		c->quality.rel_quat_norm = p->rel.quat_norm_mean;
 	}
+	/* G for the live check (check.h): the refinement's, else the mean of H_i X E_i */
+	if (p->he.have_G) {
+		c->have_G = 1;
+		c->G = p->he.G;
+	} else if (p->have_quality) {
+		c->have_G = 1;
+		c->G = p->spread.G_mean;
+	}
 	snprintf(r->message, sizeof r->message, "calibrated on %u pairs, %u motions in %.0f ms", p->frames,
 		 p->motions_used, p->total_ms);
 	/* past this point a cancel comes too late: the result is being saved */

@@ -66,6 +66,8 @@ int calstore_format(const struct calstore_record *rec, char *buf, size_t cap, si
 		return EC_EARG;
 	if (!ec_pose_is_finite(rec->X) || fabs(qnorm(rec->X.q) - 1) > UNIT_TOL || !quality_finite(&rec->quality))
 		return EC_ENUMERIC;
+	if (rec->have_G && (!ec_pose_is_finite(rec->G) || fabs(qnorm(rec->G.q) - 1) > UNIT_TOL))
+		return EC_ENUMERIC;
 	struct ec_pose X = rec->X;
 	if (X.q.w < 0)   /* one sign on disk: q and -q are the same rotation */
 		X.q = (struct ec_quat){-X.q.w, -X.q.x, -X.q.y, -X.q.z};
@@ -114,6 +116,17 @@ int calstore_format(const struct calstore_record *rec, char *buf, size_t cap, si
 	json_kv_number(&w, "cond", rec->quality.cond);
 	json_kv_number(&w, "calib_ms", rec->quality.calib_ms);
 	json_end_object(&w);
+	if (rec->have_G) {
+		struct ec_pose G = rec->G;
+		if (G.q.w < 0)
+			G.q = (struct ec_quat){-G.q.w, -G.q.x, -G.q.y, -G.q.z};
+		const double gq[4] = {G.q.w, G.q.x, G.q.y, G.q.z};
+		const double gt[3] = {G.t.x, G.t.y, G.t.z};
+		json_key(&w, "grid_q_wxyz");
+		json_number_array(&w, gq, 4);
+		json_key(&w, "grid_t_mm");
+		json_number_array(&w, gt, 3);
+	}
 	json_end_object(&w);
 	int rc = json_finish(&w);
 	if (rc != EC_OK)
@@ -212,6 +225,35 @@ static void get_array(struct parse *p, const char *key, double *out, size_t n)
 			fail_key(p, EC_EPARSE, key, "not a finite number");
 }
 
+/* G: optional (files saved before it), but both keys or neither */
+static void get_grid(struct parse *p, struct calstore_record *r)
+{
+	if (p->rc)
+		return;
+	double q[4], t[3];
+	size_t got = 0;
+	struct json_error je;
+	int hq = json_get_number_array(p->text, p->len, "grid_q_wxyz", q, 4, &got, &je) != EC_ENOTFOUND;
+	int ht = json_get_number_array(p->text, p->len, "grid_t_mm", t, 3, &got, &je) != EC_ENOTFOUND;
+	if (!hq && !ht)
+		return;
+	if (hq != ht) {
+		fail_key(p, EC_EPARSE, hq ? "grid_t_mm" : "grid_q_wxyz", "missing (grid_q_wxyz and grid_t_mm go together)");
+		return;
+	}
+	get_array(p, "grid_q_wxyz", q, 4);
+	get_array(p, "grid_t_mm", t, 3);
+	if (p->rc)
+		return;
+	r->G.q = (struct ec_quat){q[0], q[1], q[2], q[3]};
+	r->G.t = (struct ec_vec3){t[0], t[1], t[2]};
+	if (fabs(qnorm(r->G.q) - 1) > UNIT_TOL) {
+		fail_key(p, EC_EPARSE, "grid_q_wxyz", "not a unit quaternion");
+		return;
+	}
+	r->have_G = 1;
+}
+
 int calstore_parse(const char *text, size_t len, const char *name, struct calstore_record *out,
 		   struct calstore_error *err)
 {
@@ -275,6 +317,7 @@ int calstore_parse(const char *text, size_t len, const char *name, struct calsto
 	r.quality.rel_quat_norm = get_num(&p, "quality.rel_quat_norm");
 	r.quality.cond = get_num(&p, "quality.cond");
 	r.quality.calib_ms = get_num(&p, "quality.calib_ms");
+	get_grid(&p, &r);
 	if (p.rc)
 		return p.rc;
 	*out = r;
