@@ -202,6 +202,54 @@ static void test_cross_checks(void **state)
 	assert_int_equal(config_check(NULL, &err), EC_EARG);
 }
 
+/* the synthetic camera's faults (D@T) and the live check's keys */
+static void test_check_and_fault_keys(void **state)
+{
+	(void)state;
+	config_defaults(&c);
+	assert_double_equal(c.check_max_overlay_mm, 2.0, 0);
+	assert_double_equal(c.check_window_s, 1.0, 0);
+	assert_double_equal(c.synth_head_turn[0], 0, 0);
+	assert_int_equal(load("camera.synthetic_head_turn_deg = 5@20\ncamera.synthetic_grid_move_mm = -20.5@7.25\n"
+			      "check.max_overlay_mm = 1.5\n"),
+			 EC_OK);
+	assert_double_equal(c.synth_head_turn[0], 5, 0);
+	assert_double_equal(c.synth_head_turn[1], 20, 0);
+	assert_double_equal(c.synth_grid_move[0], -20.5, 0);
+	assert_double_equal(c.synth_grid_move[1], 7.25, 0);
+	assert_double_equal(c.check_max_overlay_mm, 1.5, 0);
+	static char text[65536];
+	assert_true(config_format(&c, text, sizeof text) > 0);
+	assert_non_null(strstr(text, "camera.synthetic_head_turn_deg = 5@20\n"));
+	assert_non_null(strstr(text, "camera.synthetic_grid_move_mm = -20.5@7.25\n"));
+	assert_int_equal(load("camera.synthetic_head_turn_deg = off\n"), EC_OK);
+	assert_double_equal(c.synth_head_turn[0], 0, 0);
+	config_defaults(&c);
+	assert_true(config_format(&c, text, sizeof text) > 0);
+	assert_non_null(strstr(text, "camera.synthetic_grid_move_mm = off\n"));
+	/* errors name file, line, key */
+	expect_error("camera.id = x\ncamera.synthetic_head_turn_deg = 5\n", EC_EPARSE, "t.conf:2",
+		     "'camera.synthetic_head_turn_deg'");
+	expect_error("camera.synthetic_head_turn_deg = 5@\n", EC_EPARSE, "t.conf:1", "D@T");
+	expect_error("camera.synthetic_head_turn_deg = @20\n", EC_EPARSE, "t.conf:1", "D@T");
+	expect_error("camera.synthetic_head_turn_deg = 5@-1\n", EC_EPARSE, "t.conf:1", "D@T");
+	expect_error("camera.synthetic_head_turn_deg = 500@1\n", EC_EPARSE, "'camera.synthetic_head_turn_deg'",
+		     "amount '500'");
+	expect_error("camera.synthetic_grid_move_mm = five@1\n", EC_EPARSE, "'camera.synthetic_grid_move_mm'", NULL);
+	expect_error("check.window_s = 0\n", EC_EPARSE, "'check.window_s'", NULL);
+	/* cross checks: a fault needs the synthetic camera; recheck_max_s >= recheck_s */
+	config_defaults(&c);
+	assert_int_equal(load("tool = /a.rom\ncamera.intrinsics = /k.yaml\ncamera.synthetic_grid_move_mm = 20@20\n"),
+			 EC_OK);
+	assert_int_equal(config_check(&c, &err), EC_EPARSE);
+	assert_non_null(strstr(err.msg, "'camera.synthetic_grid_move_mm'"));
+	assert_int_equal(config_set_arg(&c, "camera.source=synthetic", &err), EC_OK);
+	assert_int_equal(config_check(&c, &err), EC_OK);
+	assert_int_equal(config_set_arg(&c, "check.recheck_max_s=0.5", &err), EC_OK);
+	assert_int_equal(config_check(&c, &err), EC_EPARSE);
+	assert_non_null(strstr(err.msg, "'check.recheck_max_s'"));
+}
+
 static void test_restart_key(void **state)
 {
 	(void)state;
@@ -269,6 +317,7 @@ int main(void)
 		cmocka_unit_test(test_errors_name_file_line_key),
 		cmocka_unit_test(test_overrides),
 		cmocka_unit_test(test_cross_checks),
+		cmocka_unit_test(test_check_and_fault_keys),
 		cmocka_unit_test(test_restart_key),
 		cmocka_unit_test(test_files),
 	};

@@ -74,6 +74,18 @@ struct config {
 						    plays its session from TSTART) */
 	double synth_stall_at_s, synth_stall_s;  /* synth.stall_at_s / synth.stall_s: fault injection, the
 						    synthetic camera stops for stall_s at stall_at_s (0: never) */
+	double synth_head_turn[2];               /* camera.synthetic_head_turn_deg = D@T: the synthetic camera's
+						    head turns by D degrees about the optical axis T s after the
+						    daemon started (X changes); D = 0: never */
+	double synth_grid_move[2];               /* camera.synthetic_grid_move_mm = D@T: the grid slides D mm along
+						    its x axis T s after start (G changes); D = 0: never */
+	/* live check of the calibration in force (live) */
+	double check_max_overlay_mm;             /* check.max_overlay_mm */
+	double check_max_rot_deg;                /* check.max_rot_deg */
+	double check_window_s;                   /* check.window_s */
+	double check_recheck_s;                  /* check.recheck_s */
+	double check_recheck_max_s;              /* check.recheck_max_s */
+	double check_recheck_min_rot_deg;        /* check.recheck_min_rot_deg */
 	/* bus, storage */
 	char lcm_url[CONFIG_PATH_MAX];           /* lcm.url */
 	char state_dir[CONFIG_PATH_MAX];         /* state_dir */

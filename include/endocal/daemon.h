@@ -14,6 +14,8 @@
  *                     malformed or unknown ones included: EC_EPROTO / EC_EARG)
  *   1 Hz           -> ENDOCAL_STATUS; sd_notify STATUS= on changes; WATCHDOG=1 every
  *                     half watchdog period while the loop runs
+ *                     and, with a calibration loaded, the live check -> ENDOCAL_CHECK
+ *                     (daemon_check.c, check.h)
  *   worker result  -> calibration saved (by the worker) and published; latency
  *                     estimate published (and applied when asked, re-pairing the
  *                     collection from the raw logs)
@@ -73,6 +75,7 @@
 
 #include "endocal/bus.h"
 #include "endocal/calworker.h"
+#include "endocal/check.h"
 #include "endocal/config.h"
 #include "endocal/image_source.h"
 #include "endocal/motion.h"
@@ -87,6 +90,7 @@
 #define DAEMON_BUS_GIVEUP_S 30       /* bus broken this long: WATCHDOG=1 withheld */
 #define DAEMON_LOG_PIPE_BYTES (256 * 1024)  /* log lines buffered while stderr does not drain */
 #define DAEMON_LOG_FLUSH_MS 200      /* daemon_fini's wait for the log thread */
+#define DAEMON_CORNER_RING 8         /* detected corners of the latest images, for ENDOCAL_CHECK */
 
 struct daemon_options {
 	const char *config_path;               /* re-read on SIGHUP; NULL: no file */
@@ -155,6 +159,19 @@ struct daemon {
 	char calib_message[BUS_TEXT_LEN];
 	int have_result;
 	struct bus_result last;                /* the current calibration (has_x) */
+	/* live check of the calibration in force (daemon_check.c) */
+	struct check chk;
+	int chk_on;                            /* a calibration with its G is checked */
+	int64_t recheck_request_id;            /* a recheck's command, answered when it ends */
+	int recheck_pending;
+	int64_t recheck_deadline_ns;           /* no pairs by then: answered EC_ETIMEOUT */
+	struct bus_check chk_msg;              /* scratch */
+	uint32_t corner_head;
+	struct {
+		int64_t sequence;                  /* -1: empty */
+		uint32_t n;
+		float px[VISION_MAX_CORNERS][2];
+	} corner_ring[DAEMON_CORNER_RING];
 	/* loop */
 	int timer_fd, signal_fd;
 	int ticks;

@@ -35,6 +35,7 @@ enum ktype {
 	K_BOARD,    /* board_cols, board_rows from "CxR" */
 	K_TOOL,     /* appends to tool_rom; "" clears */
 	K_BAUD,     /* long: a rate the Polaris' COMM command has a code for */
+	K_FAULT,    /* double[2]: "D@T", an amount D within [lo, hi] at T >= 0 seconds; "off" = 0@0 */
 };
 
 struct key {
@@ -93,6 +94,21 @@ static const struct key keys[] = {
 	{"synth.stall_at_s", K_DBL, F(synth_stall_at_s), 0, 86400, NULL, 0,
 	 "fault injection: the synthetic camera stalls at this session time (0: never)"},
 	{"synth.stall_s", K_DBL, F(synth_stall_s), 0, 3600, NULL, 0, "fault injection: for this long"},
+	{"camera.synthetic_head_turn_deg", K_FAULT, F(synth_head_turn), -180, 180, NULL, 0,
+	 "fault injection: D@T, the synthetic camera's head turns D deg about the optical axis T s after start"},
+	{"camera.synthetic_grid_move_mm", K_FAULT, F(synth_grid_move), -1000, 1000, NULL, 0,
+	 "fault injection: D@T, the synthetic grid slides D mm along its x axis T s after start"},
+	{"check.max_overlay_mm", K_DBL, F(check_max_overlay_mm), 0.01, 1000, NULL, 1,
+	 "live check: overlay error (RMS over the grid corners) above this ..."},
+	{"check.max_rot_deg", K_DBL, F(check_max_rot_deg), 0.01, 180, NULL, 1,
+	 "live check: ... or rotation error above this ..."},
+	{"check.window_s", K_DBL, F(check_window_s), 0.01, 3600, NULL, 1,
+	 "live check: ... for this long: the calibration no longer holds"},
+	{"check.recheck_s", K_DBL, F(check_recheck_s), 0.1, 60, NULL, 1, "recheck: least time gathering pairs"},
+	{"check.recheck_max_s", K_DBL, F(check_recheck_max_s), 0.1, 600, NULL, 1,
+	 "recheck: longest, waiting for the scope to turn enough"},
+	{"check.recheck_min_rot_deg", K_DBL, F(check_recheck_min_rot_deg), 0, 180, NULL, 1,
+	 "recheck: rotation of the scope needed to tell a moved grid from a changed X"},
 	{"lcm.url", K_STR, F(lcm_url), 0, 0, NULL, 0, "LCM provider URL"},
 	{"state_dir", K_STR, F(state_dir), 0, 0, NULL, 0, "where handeye.json is kept"},
 	{"sync.latency_ms", K_DBL, F(latency_ms), -1000, 1000, NULL, 1,
@@ -158,6 +174,12 @@ void config_defaults(struct config *c)
 	c->calib_n_motions = 500;
 	c->calib_theta_t_deg = 15;
 	c->degraded_timeout_s = 20;
+	c->check_max_overlay_mm = 2.0;
+	c->check_max_rot_deg = 3.0;
+	c->check_window_s = 1.0;
+	c->check_recheck_s = 1.0;
+	c->check_recheck_max_s = 5.0;
+	c->check_recheck_min_rot_deg = 15.0;
 }
 
 static const struct key *find_key(const char *name)
@@ -312,6 +334,32 @@ static int apply(struct config *c, const struct key *k, const char *v, const cha
 		}
 		bus_strcpy(c->tool_rom[c->n_tools++], CONFIG_PATH_MAX, v);
 		return EC_OK;
+	case K_FAULT: {
+		double *f = (double *)field;
+		if (!strcmp(v, "off")) {
+			f[0] = f[1] = 0;
+			return EC_OK;
+		}
+		char amount[64];
+		const char *at = strchr(v, '@');
+		size_t n = at ? (size_t)(at - v) : 0;
+		if (!at || n == 0 || n >= sizeof amount || parse_double(at + 1, &d) || d < 0 || d > 86400) {
+			set_err(err, "%s: key '%s': '%s' is not D@T (an amount, '@', seconds after start, e.g. 5@20) or off",
+				origin, k->name, v);
+			return EC_EPARSE;
+		}
+		memcpy(amount, v, n);
+		amount[n] = 0;
+		double a;
+		if (parse_double(amount, &a) || a < k->lo || a > k->hi) {
+			set_err(err, "%s: key '%s': amount '%s' is not a number in [%g, %g]", origin, k->name, amount, k->lo,
+				k->hi);
+			return EC_EPARSE;
+		}
+		f[0] = a;
+		f[1] = d;
+		return EC_OK;
+	}
 	case K_BAUD:
 		if (parse_ll(v, &ll) || ll <= 0 || ll > 10000000 || ndi_proto_comm_code((long)ll) < 0) {
 			set_err(err, "%s: key '%s': '%s' is not a rate of the Polaris (9600, 14400, 19200, 38400, "
@@ -545,6 +593,17 @@ int config_check(const struct config *c, struct config_error *err)
 			     "intrinsics)");
 		return EC_EPARSE;
 	}
+	if (c->camera_source != CONFIG_CAMERA_SYNTHETIC && (c->synth_head_turn[0] != 0 || c->synth_grid_move[0] != 0)) {
+		set_err(err, "configuration: key '%s': a fault of the synthetic camera, but camera.source is %s",
+			c->synth_head_turn[0] != 0 ? "camera.synthetic_head_turn_deg" : "camera.synthetic_grid_move_mm",
+			config_camera_source_name(c->camera_source));
+		return EC_EPARSE;
+	}
+	if (c->check_recheck_max_s < c->check_recheck_s) {
+		set_err(err, "configuration: key 'check.recheck_max_s': %g s, shorter than check.recheck_s (%g s)",
+			c->check_recheck_max_s, c->check_recheck_s);
+		return EC_EPARSE;
+	}
 	if (!c->lcm_url[0]) {
 		set_err(err, "configuration: key 'lcm.url': empty");
 		return EC_EPARSE;
@@ -602,6 +661,12 @@ static int value_text(const struct config *c, const struct key *k, char *buf, si
 	}
 	case K_BOARD: return snprintf(buf, cap, "%ux%u", c->board_cols, c->board_rows);
 	case K_TOOL: return snprintf(buf, cap, "(list)");
+	case K_FAULT: {
+		const double *f = (const double *)field;
+		if (f[0] == 0)
+			return snprintf(buf, cap, "off");
+		return snprintf(buf, cap, "%.17g@%.17g", f[0], f[1]);
+	}
 	}
 	return snprintf(buf, cap, "?");
 }

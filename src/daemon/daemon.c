@@ -53,6 +53,7 @@ static void on_tick(struct daemon *d, int64_t now)
 {
 	d->ticks++;
 	daemon_update_tracker_state(d);
+	daemon_check_tick(d, now);
 	daemon_camera_state_update(d, now);
 	if (d->ticks % TICKS_PER_STATUS == 0) {
 		uint64_t cur[3] = {d->count.tracker_frames, d->count.camera_frames, d->count.pairs};
@@ -115,6 +116,13 @@ static void reload(struct daemon *d)
 		memcpy(d->cfg.calib_selection, fresh.calib_selection, sizeof d->cfg.calib_selection);
 		d->cfg.calib_n_motions = fresh.calib_n_motions;
 		d->cfg.calib_theta_t_deg = fresh.calib_theta_t_deg;
+		d->cfg.check_max_overlay_mm = fresh.check_max_overlay_mm;
+		d->cfg.check_max_rot_deg = fresh.check_max_rot_deg;
+		d->cfg.check_window_s = fresh.check_window_s;
+		d->cfg.check_recheck_s = fresh.check_recheck_s;
+		d->cfg.check_recheck_max_s = fresh.check_recheck_max_s;
+		d->cfg.check_recheck_min_rot_deg = fresh.check_recheck_min_rot_deg;
+		daemon_check_reload(d);
 		struct sync_config sc = sync_cfg_of(&d->cfg);
 		sync_set_config(&d->sync, &sc);
 		daemon_log(d, "endocald: configuration reloaded (latency %.2f ms)%s%s%s", d->cfg.latency_ms,
@@ -317,6 +325,11 @@ static int init(struct daemon *d, const struct config *cfg, char *err, size_t er
 		daemon_log(d, "endocald: camera not opened (retried every 2 s): %s", d->cam_error);
 	}
 
+	rc = daemon_check_init(d);
+	if (rc != EC_OK) {
+		set_text(err, err_len, "check: board %ux%u or check.* limits refused", d->board.cols, d->board.rows);
+		return rc;
+	}
 	daemon_load_last_result(d);
 	raise_priority(d);
 	d->degraded_at_ns = d->t_start_ns + (int64_t)llround(cfg->degraded_timeout_s * 1e9);

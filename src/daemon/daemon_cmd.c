@@ -60,6 +60,15 @@ static void answer(struct daemon *d, int64_t request_id, int verb, int status, c
 	answer_send(d);
 }
 
+void daemon_answer(struct daemon *d, int64_t request_id, int verb, int status, const char *fmt, ...)
+{
+	va_list ap;
+	va_start(ap, fmt);
+	answer_fill(d, request_id, verb, status, fmt, ap);
+	va_end(ap);
+	answer_send(d);
+}
+
 /* answer() with the latency field set to latency_ns (an estimate) */
 static void answer_latency(struct daemon *d, int64_t request_id, int64_t latency_ns, const char *fmt, ...)
 	__attribute__((format(printf, 4, 5)));
@@ -118,6 +127,7 @@ static const char *verb_name(int verb)
 	case BUS_CMD_CLEAR: return "clear";
 	case BUS_CMD_GET_RESULT: return "get result";
 	case BUS_CMD_ESTIMATE_LATENCY: return "estimate latency";
+	case BUS_CMD_RECHECK: return "recheck";
 	}
 	return "?";
 }
@@ -265,6 +275,9 @@ void daemon_on_command(void *ctx, int status, const void *msg)
 			answer(d, c->request_id, c->verb, EC_ESTATE,
 			       "cancel: nothing is running (or its result is already being saved)");
 		return;
+	case BUS_CMD_RECHECK:
+		daemon_check_recheck(d, c->request_id, c->verb, daemon_mono_ns());
+		return;
 	case BUS_CMD_GET_RESULT:
 		if (!d->have_result) {
 			answer(d, c->request_id, c->verb, EC_ENOTFOUND, "no calibration yet (nothing saved in %s)",
@@ -279,7 +292,7 @@ void daemon_on_command(void *ctx, int status, const void *msg)
 		publish_result(d, &d->answer);
 		return;
 	}
-	answer(d, c->request_id, c->verb, EC_EARG, "unknown verb %d (1..7)", c->verb);
+	answer(d, c->request_id, c->verb, EC_EARG, "unknown verb %d (1..8)", c->verb);
 }
 
 /* ---- worker results ---- */
@@ -342,6 +355,7 @@ void daemon_handle_job(struct daemon *d)
 	daemon_log(d, "endocald: %s", m->message);
 	d->last = *m;
 	d->have_result = 1;
+	daemon_check_set(d, r->record.X, r->record.have_G, r->record.G);
 	d->count.commands++;
 	publish_result(d, m);
 }
@@ -372,6 +386,7 @@ void daemon_load_last_result(struct daemon *d)
 	d->last.utime = bus_utime_now();
 	d->have_result = 1;
 	d->calib_state = BUS_CAL_DONE;
+	daemon_check_set(d, rec.X, rec.have_G, rec.G);
 	bus_strcpy(d->calib_message, sizeof d->calib_message, d->last.message);
 	daemon_log(d, "endocald: calibration %s", d->last.message);
 	publish_result(d, &d->last);

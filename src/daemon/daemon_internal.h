@@ -9,6 +9,7 @@
  *   daemon_pairs.c   tracker frames, camera images and poses, pairing, the collection
  *   daemon_cmd.c     commands and their answers, worker results, the saved calibration
  *   daemon_status.c  ENDOCAL_STATUS, the sd_notify STATUS line, the broken-bus remedy
+ *   daemon_check.c   the live check of the calibration in force (ENDOCAL_CHECK, recheck)
  *   daemon_log.c     log lines and the log thread
  */
 #ifndef ENDOCAL_DAEMON_INTERNAL_H
@@ -91,6 +92,28 @@ void daemon_on_command(void *ctx, int status, const void *msg);
 void daemon_handle_job(struct daemon *d);
 /* Loads handeye.json from state_dir as the calibration in force, and publishes it. */
 void daemon_load_last_result(struct daemon *d);
+/* An answer to a command: a result without a calibration, with status and message. */
+void daemon_answer(struct daemon *d, int64_t request_id, int verb, int status, const char *fmt, ...)
+	__attribute__((format(printf, 5, 6)));
+
+/* ---- daemon_check.c ---- */
+
+/* Start-up: the check with the configured board, intrinsics and limits (no calibration). */
+int daemon_check_init(struct daemon *d);
+/* The calibration in force (X and, when saved, G): checked from the next pair on. */
+void daemon_check_set(struct daemon *d, struct ec_pose X, int have_G, struct ec_pose G);
+/* The live limits after a reload. */
+void daemon_check_reload(struct daemon *d);
+/* A grid pose's detected corners (kept for the pair made of it). */
+void daemon_check_corners(struct daemon *d, int64_t sequence, uint32_t n, const float (*px)[2]);
+/* One drained pair: checked and published on ENDOCAL_CHECK. */
+void daemon_check_pair(struct daemon *d, const struct sync_pair *p);
+/* BUS_CMD_RECHECK (answered when the recheck ends). */
+void daemon_check_recheck(struct daemon *d, int64_t request_id, int verb, int64_t now);
+/* The 100 ms tick: a recheck that gets no pairs is answered. */
+void daemon_check_tick(struct daemon *d, int64_t now);
+/* "" while the calibration holds (or none is checked), else why not (for the status). */
+const char *daemon_check_problem(const struct daemon *d);
 
 /* ---- daemon_status.c ---- */
 

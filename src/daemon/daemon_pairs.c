@@ -87,6 +87,7 @@ void daemon_drain_pairs(struct daemon *d, int64_t now)
 					  p.H, p.E, index};
 		if (bus_publish_pair(&d->bus, BUS_CH_PAIR, &m) != EC_OK)
 			d->count.publish_errors++;
+		daemon_check_pair(d, &p);
 	}
 }
 
@@ -175,6 +176,24 @@ void daemon_update_tracker_state(struct daemon *d)
 
 /* ---- camera ---- */
 
+/* The synthetic camera's faults (config.h): the rendered image changes, the tracker does
+ * not. Times count from the daemon's start. A head turned by D about the optical axis is
+ * X' = X Rz(D), so the camera sees E' = Rz(-D) E; a grid slid by D along its own x axis is
+ * G' = G Tx(D), so E' = E Tx(D). */
+static void synth_faults(const struct daemon *d, int64_t t_mono_ns, struct ec_pose *E)
+{
+	double since_start = (double)(t_mono_ns - d->t_start_ns) * 1e-9;
+	const double *turn = d->cfg.synth_head_turn, *move = d->cfg.synth_grid_move;
+	if (turn[0] != 0 && since_start >= turn[1]) {
+		struct ec_pose Rz = {ec_quat_from_axis_angle(ec_v3(0, 0, 1), -turn[0] * M_PI / 180.0), ec_v3(0, 0, 0)};
+		*E = ec_pose_compose(Rz, *E);
+	}
+	if (move[0] != 0 && since_start >= move[1]) {
+		struct ec_pose Tx = {{1, 0, 0, 0}, ec_v3(move[0], 0, 0)};
+		*E = ec_pose_compose(*E, Tx);
+	}
+}
+
 static int synth_pose_at(void *user, int64_t t_mono_ns, struct ec_pose *E)
 {
 	struct daemon *d = user;
@@ -190,6 +209,7 @@ static int synth_pose_at(void *user, int64_t t_mono_ns, struct ec_pose *E)
 		t = 0;
 	t = fmod(t, d->synth_period_s);
 	synth_trajectory_eval(&d->traj, t, E, NULL);
+	synth_faults(d, t_mono_ns, E);
 	return 0;
 }
 
@@ -220,6 +240,14 @@ int daemon_open_camera(struct daemon *d, char *why)
 	s.pacing = IMAGE_PACE_REALTIME;
 	s.pose_at = synth_pose_at;
 	s.user = d;
+	if (c->synth_head_turn[0] != 0)
+		daemon_log(d, "endocald: synthetic camera: fault injection: the camera head turns by %g deg about the "
+			      "optical axis at %.3f s CLOCK_MONOTONIC (%g s after start)",
+			   c->synth_head_turn[0], (double)d->t_start_ns * 1e-9 + c->synth_head_turn[1], c->synth_head_turn[1]);
+	if (c->synth_grid_move[0] != 0)
+		daemon_log(d, "endocald: synthetic camera: fault injection: the grid slides %g mm along its x axis at "
+			      "%.3f s CLOCK_MONOTONIC (%g s after start)",
+			   c->synth_grid_move[0], (double)d->t_start_ns * 1e-9 + c->synth_grid_move[1], c->synth_grid_move[1]);
 	return image_source_open_synth(&s, &d->cam, why);
 }
 
@@ -328,6 +356,7 @@ void daemon_handle_vision(struct daemon *d, int64_t now)
 			continue;
 		}
 		d->count.poses++;
+		daemon_check_corners(d, (int64_t)r->frame.sequence, r->res.n_corners, (const float(*)[2])r->res.corner_px);
 		const struct ec_pose *E = &r->res.T_camera_from_grid;
 		if (sync_push_camera(&d->sync, r->frame.t_mono_ns, r->frame.sequence, E) == EC_OK && d->collecting &&
 		    d->n_eye < CALWORKER_LOG_EYE &&

@@ -23,8 +23,9 @@ static const char *dev_word(int st)
 void daemon_notify_line(struct daemon *d, int ready)
 {
 	char line[BUS_TEXT_LEN];
-	set_text(line, sizeof line, "tracker %s, camera %s, %u pairs collected%s%s", dev_word(d->tracker_state),
+	set_text(line, sizeof line, "tracker %s, camera %s, %u pairs collected%s%s%s", dev_word(d->tracker_state),
 		 dev_word(d->camera_state), d->collection.n, d->have_result ? ", calibration loaded" : "",
+		 daemon_check_problem(d)[0] ? " but NO LONGER HOLDS" : "",
 		 d->bus_broken ? ", LCM bus BROKEN (recreating)" : "");
 	if (ready) {
 		notify_ready(line);
@@ -56,6 +57,8 @@ void daemon_publish_status(struct daemon *d, int64_t now)
 	if (d->collecting && d->calib_state != BUS_CAL_RUNNING)
 		set_text(s->calib_message, BUS_TEXT_LEN, "collecting: %u pairs, %u tracker and %u camera samples logged",
 			 d->collection.n, d->n_hand, d->n_eye);
+	else if (d->calib_state != BUS_CAL_RUNNING && daemon_check_problem(d)[0])
+		bus_strcpy(s->calib_message, BUS_TEXT_LEN, daemon_check_problem(d));   /* the live check */
 	else
 		bus_strcpy(s->calib_message, BUS_TEXT_LEN, d->calib_message);
 	s->tracker_hz = d->rate_hz[0];

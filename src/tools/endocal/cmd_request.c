@@ -8,6 +8,10 @@
  *   request latency [--apply]
  *           estimate the camera-to-tracker latency from the collection; --apply uses
  *           it from now on and re-pairs the collection
+ *   request recheck
+ *           re-anchor the grid pose of the live check from the next second of pairs
+ *           (X untouched), telling a moved grid from a changed X; waits for the verdict
+ *           (default 20 s). Move the scope over the grid meanwhile
  * Common options: --json --timeout S --lcm-url URL. Exit 0 when the daemon answered
  * with success, 1 on failure (its message on stdout, or why no answer on stderr), 2 on
  * a usage error.
@@ -24,6 +28,7 @@ static void usage(FILE *f)
 	fprintf(f, "usage: endocal request calibrate [--selection vq|temporal|all] [--motions N] [--theta-t DEG]\n"
 		   "       endocal request result|cancel\n"
 		   "       endocal request latency [--apply]\n"
+		   "       endocal request recheck\n"
 		   "  common: [--json] [--timeout S] [--lcm-url URL]\n");
 }
 
@@ -32,7 +37,8 @@ int endocal_request_main(int argc, char **argv, const char *cmd, int verb);
 int endocal_request_main(int argc, char **argv, const char *cmd, int verb)
 {
 	static struct client c;
-	if (client_args(&c, cmd, &argc, argv, verb == BUS_CMD_CALIBRATE || verb == BUS_CMD_ESTIMATE_LATENCY ? 120 : 3))
+	if (client_args(&c, cmd, &argc, argv,
+			verb == BUS_CMD_CALIBRATE || verb == BUS_CMD_ESTIMATE_LATENCY ? 120 : verb == BUS_CMD_RECHECK ? 20 : 3))
 		return 2;
 	struct bus_command m;
 	memset(&m, 0, sizeof m);
@@ -89,7 +95,8 @@ static int cmd_request(int argc, char **argv)
 	} verbs[] = {{"calibrate", BUS_CMD_CALIBRATE},
 		     {"result", BUS_CMD_GET_RESULT},
 		     {"cancel", BUS_CMD_CANCEL},
-		     {"latency", BUS_CMD_ESTIMATE_LATENCY}};
+		     {"latency", BUS_CMD_ESTIMATE_LATENCY},
+		     {"recheck", BUS_CMD_RECHECK}};
 	for (size_t i = 0; i < sizeof verbs / sizeof verbs[0]; i++)
 		if (!strcmp(argv[1], verbs[i].name))
 			return endocal_request_main(argc - 1, argv + 1, "request", verbs[i].verb);
@@ -97,4 +104,4 @@ static int cmd_request(int argc, char **argv)
 	usage(stderr);
 	return 2;
 }
-ENDOCAL_COMMAND(request, cmd_request, "calibrate|result|cancel|latency: the daemon's calibration over LCM");
+ENDOCAL_COMMAND(request, cmd_request, "calibrate|result|cancel|latency|recheck: the daemon's calibration over LCM");
