@@ -113,8 +113,9 @@ rmsg=$(jq -r .message "$WORK/recheck_move.json")
 echo "recheck (grid moved): $rmsg"
 echo "$rmsg" | grep -q "the grid moved by" || fail "recheck did not report a moved grid: $rmsg"
 echo "$rmsg" | grep -q "X no longer holds" && fail "recheck took a moved grid for a broken X: $rmsg"
-"$BIN/endocal" check --json --duration 4 >"$WORK/after.jsonl" || fail "no check messages after the recheck"
-jq -s -e 'length > 5 and all(.holds)' "$WORK/after.jsonl" >/dev/null || fail "holds not restored by the recheck"
+# slid 20 mm, the board leaves the view for seconds at a time on this trajectory
+"$BIN/endocal" check --json --duration 12 >"$WORK/after.jsonl" || fail "no check messages after the recheck"
+jq -s -e 'length >= 3 and all(.holds)' "$WORK/after.jsonl" >/dev/null || fail "holds not restored by the recheck"
 a_ov=$(jq -s -r 'map(.overlay_err_mm) | add / length' "$WORK/after.jsonl")
 a_max=$(jq -s -r 'map(.overlay_err_mm) | max' "$WORK/after.jsonl")
 echo "after the recheck: holds, overlay mean $a_ov max $a_max mm"
