@@ -33,6 +33,7 @@ int main(void)
 
 #include "daemon_harness.h"
 #include "endocal/bus.h"
+#include "endocal/calstore.h"
 #include "endocal/config.h"
 #include "endocal/daemon.h"
 #include "endocal/ec.h"
@@ -145,6 +146,17 @@ static int group_setup(void **state)
 	SET("startup.degraded_timeout_s=1");
 	if (config_check(&c, &err) != EC_OK)
 		fail_msg("%s", err.msg);
+	/* a saved calibration with its grid pose, so that the live check (ENDOCAL_CHECK) runs
+	 * on every pair of the stretch too */
+	struct calstore_record rec;
+	memset(&rec, 0, sizeof rec);
+	rec.X = (struct ec_pose){{1, 0, 0, 0}, {10, 20, 150}};
+	rec.have_G = 1;
+	rec.G = (struct ec_pose){{1, 0, 0, 0}, {0, 0, 1000}};
+	snprintf(rec.method, sizeof rec.method, "test");
+	struct calstore_error cerr;
+	if (calstore_save(h_dir, &rec, &cerr) != EC_OK)
+		fail_msg("%s", cerr.msg);
 	struct daemon_options opt = {.quiet = 1};
 	char why[DAEMON_ERR_LEN];
 	int rc = daemon_init(&d, &c, &opt, why, sizeof why);
@@ -242,7 +254,8 @@ static void test_steady_loop_does_not_allocate(void **state)
 		      (unsigned long long)(d.count.camera_frames - c0.camera_frames), (unsigned long long)pairs,
 		      d.collection.n - n0, (d.ticks - ticks0) / 10, (unsigned long long)(d.count.commands - c0.commands),
 		      allocs);
-	/* the stretch did the real work */
+	/* the stretch did the real work, the live check included */
+	assert_true(d.chk_on);
 	assert_true(frames >= MIN_TRACKER_FRAMES);
 	assert_true(pairs >= MIN_PAIRS);
 	assert_true(d.collection.n > n0);
