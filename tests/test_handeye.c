@@ -4,11 +4,14 @@
  * (1e-9), named tolerances on noisy data and on data with 5% gross eye outliers
  * (gate + robust refinement), the analytic Jacobian of the refinement against finite
  * differences, and every degenerate case returning EC_ENUMERIC with *out untouched.
- * Includes handeye.c to reach its static helpers (chrony's unit-test habit).
+ * Includes handeye.c, handeye_frames.c and handeye_motions.c to reach their static
+ * helpers (chrony's unit-test habit).
  */
 #include "ec_test.h"
 
 #include "../src/core/handeye.c"
+#include "../src/core/handeye_frames.c"
+#include "../src/core/handeye_motions.c"
 
 #include "endocal/ec.h"
 
@@ -266,7 +269,7 @@ static void test_jacobian_matches_finite_differences(void **state)
 		struct ec_pose A, B;
 		ec_motion_poses(&S, &m, &A, &B);
 		double e[6], J[36];
-		residual_jac(A, B, X0, e, J);
+		he_residual_jac(A, B, X0, e, J);
 		double er[3], et[3];
 		handeye_residual(A, B, X0, er, et);
 		for (int r = 0; r < 3; r++) {
@@ -277,8 +280,8 @@ static void test_jacobian_matches_finite_differences(void **state)
 			double h = p < 3 ? 1e-6 : 1e-4, dp[6] = {0}, dm[6] = {0}, ep[6], em[6];
 			dp[p] = h;
 			dm[p] = -h;
-			residual_jac(A, B, apply_step(X0, dp), ep, NULL);
-			residual_jac(A, B, apply_step(X0, dm), em, NULL);
+			he_residual_jac(A, B, apply_step(X0, dp), ep, NULL);
+			he_residual_jac(A, B, apply_step(X0, dm), em, NULL);
 			for (int r = 0; r < 6; r++)
 				assert_double_equal(J[6 * r + p], (ep[r] - em[r]) / (2 * h), 1e-6 * (1 + fabs(J[6 * r + p])));
 		}
