@@ -64,6 +64,9 @@
  * sum_i min(d_i^2, trim_k^2) under the final noise model; if the refined one is not
  * lower, X is the linear one (refine_kept_start = 1). Cost: a few LM iterations of one
  * pass over the frames each: about 1 ms for 270 frames.
+ * The same refinement with the camera-to-tracker time offset as a 13th parameter (hand
+ * poses interpolated from the raw stream at t - offset) is timeoffset_refine
+ * (timeoffset.h).
  *
  * Refinement over the motions (refine_frames = 0; the earlier method, for comparison):
  * Levenberg-Marquardt over the 6 parameters of X (a rotation vector applied on the left

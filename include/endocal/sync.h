@@ -22,22 +22,10 @@
  *               exceeds max_step_mm: interpolating across such a step is a guess.
  * A camera pose whose instant falls exactly on a frame uses that frame alone.
  *
- * Latency estimation (sync_estimate_latency): the marker and the camera are one rigid
- * body, so their angular speeds |w| are equal at every instant whatever X is (A and B
- * are conjugate rotations: same angle). The eye's angular speed, the rotation between
- * two camera poses about baseline_ns apart over their time difference, is compared with
- * the hand's over the same interval shifted by a candidate latency tau (hand poses
- * interpolated as above); tau runs over [-max_ns, max_ns] in
- * steps of step_ns and the least sum of squared differences wins, refined to sub-step
- * by a parabola through the best three. Needs motion that varies in speed; flat or
- * minimal-at-the-edge costs are refused.
- * Known weakness: interpolating between noisy tracker frames lowers the noise midway
- * between frames, so with tracker noise the cost dips with the phase of tau relative
- * to the frame grid. When the two clocks are locked (synthetic data: camera stamps on
- * exact multiples of the tracker period) this biases the estimate by up to about half
- * a tracker period (seen: +-8 ms at 0.1 deg hand noise, 60 Hz); with free-running
- * clocks the phases spread and the effect averages out. Smoothing the tracker stream
- * first was tried and shifted the estimate by 1-2 ms even without noise.
+ * Latency estimation (sync_estimate_latency): the coarse estimator of timeoffset.h (the
+ * angular speeds of eye and hand compared over a grid of candidate latencies, sub-step
+ * parabola, contrast and standard error; a clear failure when the motion is too smooth),
+ * the same as the offline path's, with cfg->max_gap_ns for the hand interpolation.
  *
  * Everything is allocation-free: the caller owns struct sync (about 300 KiB) and the
  * arrays given to the estimator. One struct sync is used by one thread.
@@ -48,6 +36,7 @@
 #include <stdint.h>
 
 #include "endocal/rigid.h"
+#include "endocal/timeoffset.h"
 
 #define SYNC_RING 4096      /* tracker frames kept: 68 s at 60 Hz (images may be stamped long before
                                their pose arrives: replays, a synthetic camera behind its schedule) */
@@ -60,12 +49,8 @@ struct sync_config {
 	double max_step_mm;     /* > 0: largest translation between them */
 };
 
-/* A tracker sample: the marker pose at t_ns, or valid == 0 when the marker was missing. */
-struct sync_sample {
-	int64_t t_ns;
-	int valid;
-	struct ec_pose H;   /* T_tracker_from_marker */
-};
+/* A tracker sample (struct sync_sample, timeoffset.h): the marker pose H at t_ns, or
+ * valid == 0 when the marker was missing. */
 
 /* A camera pose waiting for its tracker frames. */
 struct sync_camera {
@@ -160,16 +145,19 @@ struct sync_latency {
 	double speed_rms_rad_s;  /* RMS of the eye's angular speed (the signal) */
 	double contrast;         /* median cost over the grid / cost at the estimate (>= 1; large = sharp) */
 	uint32_t n_used;         /* eye intervals compared at the estimate */
+	double sd_ns;            /* least-squares standard error of the estimate (timeoffset.h) */
+	int reason;              /* enum timeoffset_reason: why it failed (set on EC_ENUMERIC,
+				    the only field written then) */
 };
 
 /* Estimates the latency from the hand samples (valid ones used, strictly increasing
  * t_ns) and the eye samples (T_camera_from_grid in .H, valid ones used, strictly
- * increasing t_ns) of one session (opts NULL: defaults). cfg gives max_gap_ns and the
- * step limits used when interpolating the hand (cfg->latency_ns is ignored).
- * Returns EC_OK; EC_EARG (NULL, bad opts/cfg, fewer than 2 samples); EC_ENUMERIC (fewer
- * than 20 eye intervals overlap the hand at some candidate, the eye does not rotate
- * (speed RMS < 1e-3 rad/s), or the best candidate lies on the edge of the search
- * range). *out untouched on failure. */
+ * increasing t_ns) of one session (opts NULL: defaults): timeoffset_coarse with
+ * cfg->max_gap_ns (cfg->latency_ns and the step limits are not used).
+ * Returns EC_OK; EC_EARG (NULL, bad opts/cfg, fewer than 2 samples, times not strictly
+ * increasing); EC_ENUMERIC (too few eye intervals overlap the hand, the motion is too
+ * smooth to tell, or the best candidate lies on the edge of the search range:
+ * out->reason says which, the only field written). *out untouched otherwise. */
 int sync_estimate_latency(const struct sync_sample *hand, uint32_t n_hand, const struct sync_sample *eye,
 			  uint32_t n_eye, const struct sync_config *cfg, const struct sync_latency_opts *opts,
 			  struct sync_latency *out);

@@ -150,4 +150,23 @@ int synth_generate(const struct synth_params *p, struct ec_session *out, struct 
 struct ec_pose synth_perturb_eye(struct synth_rng *r, const struct synth_params *p, struct ec_pose E);
 struct ec_pose synth_perturb_hand(struct synth_rng *r, const struct synth_params *p, struct ec_pose H);
 
+
+/* EC_OK when every field of p is in its range above, else EC_EARG (also for NULL). */
+int synth_params_check(const struct synth_params *p);
+
+/* Two unsynchronized streams of one session (synth_streams.c), for time-offset tests:
+ * eye sample k stamped t_k = round(k / p->rate_hz s) showing instant t_k (E plus eye noise,
+ * no outliers), hand sample j stamped s_j = round(j / hand_rate_hz s) over the same span
+ * (plus 0.5 s either side) showing instant s_j + p->time_offset_s (H plus hand noise), so
+ * the offset (camera stamp - tracker stamp of one instant, timeoffset.h) is
+ * p->time_offset_s. p->n_frames eye samples (up to EC_MAX_FRAMES); the trajectory and
+ * truth are synth_generate's for the same p. Stamps in ns. speed (> 0, normally 1)
+ * scales the trajectory's time (2: everything turns twice as fast). Returns EC_OK, or
+ * EC_EARG (NULL, bad p, hand_rate_hz not in (0, 1000], cap_hand too small for
+ * (n_frames / rate_hz + 1) hand_rate_hz + 2 samples); *n_hand the samples written. */
+struct sync_sample;
+int synth_generate_streams(const struct synth_params *p, double hand_rate_hz, double speed,
+			   struct sync_sample *hand, uint32_t cap_hand, uint32_t *n_hand, struct sync_sample *eye,
+			   struct synth_truth *truth);
+
 #endif

@@ -409,7 +409,7 @@ int handeye_solve_frames(const struct ec_session *s, const struct ec_motion *m, 
 		else
 			for (uint32_t k = 0; k < n; k++)
 				used[m[k].i] = used[m[k].j] = 1;
-		rc = he_refine_frames(s, used, lin.X, opt, &fo);
+		rc = he_refine_frames(s, used, lin.X, opt, NULL, &fo);
 		if (rc != EC_OK)
 			return rc;
 		r.X = fo.X;

@@ -10,6 +10,7 @@
 #include "endocal/ec.h"
 #include "handeye_internal.h"
 #include "robust_internal.h"
+#include "endocal/timeoffset.h"
 
 /* ---- the frame refinement: X and G jointly, every frame once ---------------------- */
 
@@ -96,17 +97,26 @@ static void apply_step12(struct ec_pose *X, struct ec_pose *G, const double d[12
 
 
 /* Lower Cholesky factor of the 6x6 covariance of a frame with lever l; 0 if not PD. */
-static int frame_chol(const struct fnoise *nz, const double l[3], double L[36])
+static int frame_chol_k(const struct fnoise *nz, const double l[3], double dk, double L[36]);
+__attribute__((unused)) static int frame_chol(const struct fnoise *nz, const double l[3], double L[36])
+{
+	return frame_chol_k(nz, l, 0, L);
+}
+
+/* As frame_chol for a frame whose hand pose is interpolated with the noise factor
+ * kappa = kbar + dk (offset mode): its hand noise (nz->hr rotation, nz->ht translation,
+ * and the lever term) scaled by kappa / kbar instead of the average. */
+static int frame_chol_k(const struct fnoise *nz, const double l[3], double dk, double L[36])
 {
 	double *S = L;   /* the covariance, factored in place */
 	memset(S, 0, 36 * sizeof(double));
-	double b = nz->b;
+	double b = nz->kbar > 0 ? nz->b * (1 + dk / nz->kbar) : nz->b;
 	/* [l]x */
 	double Lx[9] = {0, -l[2], l[1], l[2], 0, -l[0], -l[1], l[0], 0};
 	double l2 = l[0] * l[0] + l[1] * l[1] + l[2] * l[2];
 	for (int r = 0; r < 3; r++) {
-		S[7 * r] = nz->r[r];
-		S[7 * (3 + r)] = nz->t[r];
+		S[7 * r] = fmax(nz->r[r] + dk * nz->hr, 0.1 * nz->r[r]);
+		S[7 * (3 + r)] = fmax(nz->t[r] + dk * nz->ht, 0.1 * nz->t[r]);
 		for (int k = 0; k < 3; k++) {
 			/* Cov(e_rot, e_t) = b [l]x, Cov(e_t) += b (|l|^2 I - l l^T) */
 			S[6 * r + 3 + k] = b * Lx[3 * r + k];
@@ -139,7 +149,53 @@ struct fset {
 	uint32_t nf;
 	uint16_t idx[EC_MAX_FRAMES];     /* frames used */
 	uint8_t inl[EC_MAX_FRAMES];      /* 1: inlier (by position in idx) */
+	struct he_offset *oc;            /* NULL, or the time offset is a 13th parameter */
 };
+
+/* fix flags of frame_normal and frame_lm */
+#define FIX_X 1     /* the X columns are frozen */
+#define FIX_TAU 2   /* the offset column is frozen */
+
+/* Number of parameters: X, G and (offset mode) the offset in ms. */
+static int fs_np(const struct fset *fs) { return fs->oc ? 13 : 12; }
+
+/* Offset mode: frame k's interpolation noise factor less the average the noise model
+ * was fitted at; 0 otherwise. */
+static double fs_dk(const struct fset *fs, uint32_t k, const struct fnoise *nz)
+{
+	return fs->oc && nz->kbar > 0 ? fs->oc->kappa[fs->idx[k]] - nz->kbar : 0;
+}
+
+/* Offset mode: the hand poses of every frame of fs interpolated at t_i - tau_ns into
+ * oc->s (== fs->s), with their velocities. 0 (and oc->s partly rewritten: call again
+ * with the previous tau) when tau is outside oc's range or a frame cannot be
+ * interpolated. */
+static int oc_set_tau(const struct fset *fs, double tau_ns)
+{
+	struct he_offset *oc = fs->oc;
+	if (!(fabs(tau_ns - oc->tau0_ns) <= oc->range_ns))
+		return 0;
+	int64_t tau = (int64_t)llround(tau_ns);
+	for (uint32_t k = 0; k < fs->nf; k++) {
+		struct ec_pair *p = &oc->s->pair[fs->idx[k]];
+		uint32_t a;
+		int64_t t = p->t_ns - tau;
+		if (timeoffset_interpolate(oc->hand, oc->n_hand, oc->max_gap_ns, t, &p->H, oc->vel[fs->idx[k]], &a) !=
+		    EC_OK)
+			return 0;
+		/* variance factor of the hand noise of (1 - u) h_a + u h_b */
+		double u = a + 1 < oc->n_hand ? (double)(t - oc->hand[a].t_ns) / (double)(oc->hand[a + 1].t_ns -
+											oc->hand[a].t_ns)
+					      : 0;
+		u = fmin(fmax(u, 0), 1);
+		oc->kappa[fs->idx[k]] = (1 - u) * (1 - u) + u * u;
+		/* d kappa / d offset per ms: (4u - 2) du/d offset, du/d offset = -1 / (t_b - t_a) */
+		oc->dkappa[fs->idx[k]] =
+			a + 1 < oc->n_hand ? -(4 * u - 2) * 1e6 / (double)(oc->hand[a + 1].t_ns - oc->hand[a].t_ns) : 0;
+	}
+	oc->tau_ns = tau_ns;
+	return 1;
+}
 
 /* Whitened squared residual of frame k; -1 when the covariance is not PD. */
 static double frame_d2(const struct fset *fs, uint32_t k, const struct fpoint *x, const struct fnoise *nz)
@@ -147,7 +203,7 @@ static double frame_d2(const struct fset *fs, uint32_t k, const struct fpoint *x
 	const struct ec_pair *p = &fs->s->pair[fs->idx[k]];
 	double e[6], l[3], L[36];
 	frame_residual(p->H, p->E, x, e, l, NULL);
-	if (!frame_chol(nz, l, L))
+	if (!frame_chol_k(nz, l, fs_dk(fs, k, nz), L))
 		return -1;
 	forward_sub(L, e, 1);
 	double d2 = 0;
@@ -156,51 +212,97 @@ static double frame_d2(const struct fset *fs, uint32_t k, const struct fpoint *x
 	return d2;
 }
 
+/* Offset mode: half the derivative of d2 = e^T S^-1 e along the offset through the
+ * frame's covariance S (kappa moves with the offset; see frame_chol_k), which the
+ * Gauss-Newton gradient J~^T e~ leaves out: -1/2 dkappa z^T S_h z with z = S^-1 e and S_h
+ * = dS / dkappa. Without it the steps stop where the cost with the covariances frozen is
+ * flat, the biased point the kappa model is there to avoid. ew = L^-1 e (whitened). */
+static double kappa_gradient(const struct fset *fs, uint32_t k, const struct fnoise *nz, const double L[36],
+			     const double ew[6], const double l[3])
+{
+	if (!(nz->kbar > 0))
+		return 0;
+	double z[6];
+	for (int r = 5; r >= 0; r--) {   /* z = L^-T ew */
+		double v = ew[r];
+		for (int c = r + 1; c < 6; c++)
+			v -= L[6 * c + r] * z[c];
+		z[r] = v / L[7 * r];
+	}
+	double bb = nz->b / nz->kbar, l2 = l[0] * l[0] + l[1] * l[1] + l[2] * l[2];
+	struct ec_vec3 zr = ec_v3(z[0], z[1], z[2]), zt = ec_v3(z[3], z[4], z[5]), lv = ec_v3(l[0], l[1], l[2]);
+	/* z^T S_h z: hr |zr|^2 + ht |zt|^2 + bb (2 zr . (l x zt) + |l|^2 |zt|^2 - (l . zt)^2) */
+	double lz = ec_v3_dot(lv, zt);
+	double q = nz->hr * ec_v3_dot(zr, zr) + nz->ht * ec_v3_dot(zt, zt) +
+		   bb * (2 * ec_v3_dot(zr, ec_v3_cross(lv, zt)) + l2 * ec_v3_dot(zt, zt) - lz * lz);
+	return -0.5 * fs->oc->dkappa[fs->idx[k]] * q;
+}
+
 /* Cost sum of d2 over inliers and optionally H = J~^T J~, g = J~^T e~ (whitened).
- * fix_x: the X columns are frozen (identity rows, zero gradient). Returns -1 on a
+ * fix (FIX_X, FIX_TAU): those columns are frozen (identity rows, zero gradient).
+ * Offset mode: 13 parameters (the last the offset in ms), H np x np. Returns -1 on a
  * non-PD covariance. */
 static double frame_normal(const struct fset *fs, const struct fpoint *x, const struct fnoise *nz, double *H,
-			   double *g, int fix_x)
+			   double *g, int fix)
 {
 	double F = 0;
+	const int np = fs_np(fs);
 	if (H) {
-		memset(H, 0, 144 * sizeof(double));
-		memset(g, 0, 12 * sizeof(double));
+		memset(H, 0, (size_t)(np * np) * sizeof(double));
+		memset(g, 0, (size_t)np * sizeof(double));
 	}
 	for (uint32_t k = 0; k < fs->nf; k++) {
 		if (!fs->inl[k])
 			continue;
 		const struct ec_pair *p = &fs->s->pair[fs->idx[k]];
-		double e[6], l[3], L[36], J[72];
-		frame_residual(p->H, p->E, x, e, l, H ? J : NULL);
-		if (!frame_chol(nz, l, L))
+		double e[6], l[3], L[36], J12[72], J[78];
+		frame_residual(p->H, p->E, x, e, l, H ? J12 : NULL);
+		if (!frame_chol_k(nz, l, fs_dk(fs, k, nz), L))
 			return -1;
 		forward_sub(L, e, 1);
 		for (int r = 0; r < 6; r++)
 			F += e[r] * e[r];
 		if (!H)
 			continue;
-		forward_sub(L, J, 12);
+		for (int r = 0; r < 6; r++)
+			memcpy(&J[np * r], &J12[12 * r], 12 * sizeof(double));
+		if (np == 13) {
+			/* d/d offset (per ms): the hand at t - offset moves by -(w, v) d offset,
+			 * which acts on the residual as the G increment (w, w x (t_G - t_H) + v) */
+			const double *vel = fs->oc->vel[fs->idx[k]];
+			struct ec_vec3 w = ec_v3(vel[0] * 1e-3, vel[1] * 1e-3, vel[2] * 1e-3);
+			struct ec_vec3 u = ec_v3_add(ec_v3_cross(w, ec_v3_sub(x->G.t, p->H.t)),
+						     ec_v3(vel[3] * 1e-3, vel[4] * 1e-3, vel[5] * 1e-3));
+			for (int r = 0; r < 6; r++) {
+				const double *Jr = &J12[12 * r];
+				J[np * r + 12] = Jr[6] * w.x + Jr[7] * w.y + Jr[8] * w.z + Jr[9] * u.x + Jr[10] * u.y +
+						 Jr[11] * u.z;
+			}
+		}
+		forward_sub(L, J, np);
+		double g_kappa = np == 13 ? kappa_gradient(fs, k, nz, L, e, l) : 0;
 		/* one store per entry of the upper triangle (the 6-row sum in registers) */
-		for (int a = 0; a < 12; a++) {
-			double j0 = J[a], j1 = J[12 + a], j2 = J[24 + a], j3 = J[36 + a], j4 = J[48 + a], j5 = J[60 + a];
-			g[a] += j0 * e[0] + j1 * e[1] + j2 * e[2] + j3 * e[3] + j4 * e[4] + j5 * e[5];
-			for (int c = a; c < 12; c++)
-				H[12 * a + c] += j0 * J[c] + j1 * J[12 + c] + j2 * J[24 + c] + j3 * J[36 + c] +
-						 j4 * J[48 + c] + j5 * J[60 + c];
+		for (int a = 0; a < np; a++) {
+			double j0 = J[a], j1 = J[np + a], j2 = J[2 * np + a], j3 = J[3 * np + a], j4 = J[4 * np + a],
+			       j5 = J[5 * np + a];
+			g[a] += j0 * e[0] + j1 * e[1] + j2 * e[2] + j3 * e[3] + j4 * e[4] + j5 * e[5] + (a == 12 ? g_kappa : 0);
+			for (int c = a; c < np; c++)
+				H[np * a + c] += j0 * J[c] + j1 * J[np + c] + j2 * J[2 * np + c] + j3 * J[3 * np + c] +
+						 j4 * J[4 * np + c] + j5 * J[5 * np + c];
 		}
 	}
 	if (H) {
-		for (int a = 0; a < 12; a++)
+		for (int a = 0; a < np; a++)
 			for (int c = 0; c < a; c++)
-				H[12 * a + c] = H[12 * c + a];
-		if (fix_x)
-			for (int a = 0; a < 6; a++) {
-				for (int c = 0; c < 12; c++)
-					H[12 * a + c] = H[12 * c + a] = 0;
-				H[13 * a] = 1;
-				g[a] = 0;
-			}
+				H[np * a + c] = H[np * c + a];
+		for (int a = 0; a < np; a++) {
+			if (!((fix & FIX_X) && a < 6) && !((fix & FIX_TAU) && a == 12))
+				continue;
+			for (int c = 0; c < np; c++)
+				H[np * a + c] = H[np * c + a] = 0;
+			H[(np + 1) * a] = 1;
+			g[a] = 0;
+		}
 	}
 	return F;
 }
@@ -212,28 +314,29 @@ static double frame_normal(const struct fset *fs, const struct fpoint *x, const 
  * made. */
 #define FRAME_LM_RTOL 1e-10
 static uint32_t frame_lm(const struct fset *fs, struct ec_pose *X, struct ec_pose *G, const struct fnoise *nz,
-			 uint32_t max_iter, int fix_x)
+			 uint32_t max_iter, int fix)
 {
-	double H[144], g[12], Hn[144], gn[12];
+	double H[169], g[13], Hn[169], gn[13];
+	const int np = fs_np(fs);
 	struct fpoint x = fpoint_make(*X, *G);
-	double F = frame_normal(fs, &x, nz, H, g, fix_x);
+	double F = frame_normal(fs, &x, nz, H, g, fix);
 	if (F < 0)
 		return 0;
 	double lambda = 1e-8;
 	uint32_t it;
 	for (it = 0; it < max_iter; it++) {
-		double d[12] = {0};
+		double d[13] = {0};
 		int improved = 0;
 		while (lambda < 1e12) {
-			if (solve_n(H, g, lambda, d, 12)) {
+			if (solve_n(H, g, lambda, d, np)) {
 				/* the decrease the quadratic model predicts, -(g.d + d.H.d / 2):
 				 * when even that is negligible, the minimum is reached (trying
 				 * the step would only meet rounding noise and raise lambda) */
 				double pred = 0;
-				for (int a = 0; a < 12; a++) {
+				for (int a = 0; a < np; a++) {
 					double hd = 0;
-					for (int c = 0; c < 12; c++)
-						hd += H[12 * a + c] * d[c];
+					for (int c = 0; c < np; c++)
+						hd += H[np * a + c] * d[c];
 					pred -= d[a] * (g[a] + 0.5 * hd);
 				}
 				if (!(pred > FRAME_LM_RTOL * F)) {
@@ -243,7 +346,13 @@ static uint32_t frame_lm(const struct fset *fs, struct ec_pose *X, struct ec_pos
 				struct ec_pose Xn = *X, Gn = *G;
 				apply_step12(&Xn, &Gn, d);
 				struct fpoint xn = fpoint_make(Xn, Gn);
-				double Fn = frame_normal(fs, &xn, nz, Hn, gn, fix_x);
+				double tau_prev = fs->oc ? fs->oc->tau_ns : 0;
+				int moved = np == 13 && d[12] != 0;
+				double Fn = -1;
+				if (!moved || oc_set_tau(fs, tau_prev + d[12] * 1e6))
+					Fn = frame_normal(fs, &xn, nz, Hn, gn, fix);
+				if (moved && !(Fn >= 0 && Fn <= F))
+					oc_set_tau(fs, tau_prev);   /* back to the accepted offset */
 				if (Fn >= 0 && Fn <= F) {
 					*X = Xn;
 					*G = Gn;
@@ -266,7 +375,7 @@ static uint32_t frame_lm(const struct fset *fs, struct ec_pose *X, struct ec_pos
 			else
 				st = fmax(st, fabs(d[k]));
 		}
-		if (sr < 1e-10 && st < 1e-7)
+		if (sr < 1e-10 && st < 1e-7 && fabs(d[12]) < 1e-7)
 			break;
 	}
 	return it + 1;
@@ -326,8 +435,30 @@ static struct ec_pose init_g(const struct fset *fs, struct ec_pose X, double *sc
  * E[e_t . (l x e_rot)] = -2 b |l|^2; translation variances per axis after removing
  * b (|l|^2 - l_k^2). scratch holds 6 EC_MAX_FRAMES doubles. */
 #define NOISE_LEVER_MIN_FRAMES 30   /* fewer inliers: no lever term (too few to fit it) */
+static void frame_noise_fit(const struct fset *fs, const struct fpoint *x, int robust, int lever, double *scratch,
+			    struct fnoise *nz);
+
+/* frame_noise_fit, and in offset mode the hand's share that varies with the
+ * interpolation: the hand stream's own noise (oc->hr, oc->ht) and the mean factor of the
+ * inliers, so that a frame's covariance follows its kappa (see frame_chol_k). */
 static void frame_noise(const struct fset *fs, const struct fpoint *x, int robust, int lever, double *scratch,
 			struct fnoise *nz)
+{
+	frame_noise_fit(fs, x, robust, lever, scratch, nz);
+	if (!fs->oc)
+		return;
+	double ks = 0;
+	uint32_t c = 0;
+	for (uint32_t k = 0; k < fs->nf; k++)
+		if (robust || fs->inl[k])
+			ks += fs->oc->kappa[fs->idx[k]], c++;
+	nz->kbar = c ? ks / c : 0;
+	nz->hr = fs->oc->hr;
+	nz->ht = fs->oc->ht;
+}
+
+static void frame_noise_fit(const struct fset *fs, const struct fpoint *x, int robust, int lever, double *scratch,
+			    struct fnoise *nz)
 {
 	memset(nz, 0, sizeof *nz);
 	if (robust) {
@@ -418,21 +549,25 @@ static double frame_robust_cost(const struct fset *fs, const struct fpoint *x, c
  * matrix J~^T J~ (the Cramer-Rao bound when the noise model holds): sqrt of the traces
  * of its rotation (rad^2) and translation (mm^2) parts. 0 when it is singular. */
 static void x_std(const struct fset *fs, const struct fpoint *x, const struct fnoise *nz, double *rot_rad,
-		  double *trans_mm)
+		  double *trans_mm, double *tau_ns)
 {
-	double H[144], g[12], cr = 0, ct = 0;
-	*rot_rad = *trans_mm = 0;
+	double H[169], g[13], cr = 0, ct = 0;
+	const int np = fs_np(fs);
+	*rot_rad = *trans_mm = *tau_ns = 0;
 	if (frame_normal(fs, x, nz, H, g, 0) < 0)
 		return;
-	for (int c = 0; c < 6; c++) {
-		double e[12] = {0}, col[12];
-		e[c] = -1;   /* solve_n solves H x = -g */
-		if (!solve_n(H, e, 0, col, 12))
+	for (int c = 0; c < 6 || (np == 13 && c == 6); c++) {
+		int col_i = c < 6 ? c : 12;
+		double e[13] = {0}, col[13];
+		e[col_i] = -1;   /* solve_n solves H x = -g */
+		if (!solve_n(H, e, 0, col, np))
 			return;
 		if (c < 3)
 			cr += col[c];
-		else
+		else if (c < 6)
 			ct += col[c];
+		else
+			*tau_ns = sqrt(fmax(col[12], 0)) * 1e6;
 	}
 	*rot_rad = sqrt(fmax(cr, 0));
 	*trans_mm = sqrt(fmax(ct, 0));
@@ -444,18 +579,21 @@ static void x_std(const struct fset *fs, const struct fpoint *x, const struct fn
 
 /* used[i] = 1 for the frames to refine over (by frame index, s->n entries). */
 int he_refine_frames(const struct ec_session *s, const uint8_t *used, struct ec_pose X0,
-		     const struct handeye_options *o, struct frefine_out *out)
+		     const struct handeye_options *o, struct he_offset *oc, struct frefine_out *out)
 {
 	struct fset fs;
 	double scratch[6 * EC_MAX_FRAMES];
 	uint8_t prev[EC_MAX_FRAMES];
-	fs.s = s;
+	fs.s = oc ? oc->s : s;
+	fs.oc = oc;
 	fs.nf = 0;
-	for (uint32_t i = 0; i < s->n; i++)
+	for (uint32_t i = 0; i < fs.s->n; i++)
 		if (used[i])
 			fs.idx[fs.nf++] = (uint16_t)i;
 	if (fs.nf < FRAME_MIN_INLIERS)
 		return EC_ENUMERIC;
+	if (oc && !oc_set_tau(&fs, oc->tau0_ns))
+		return EC_ENOTFOUND;
 	struct ec_pose X = X0, G = init_g(&fs, X0, scratch);
 	if (!ec_pose_is_finite(G))
 		return EC_ENUMERIC;
@@ -485,10 +623,13 @@ int he_refine_frames(const struct ec_session *s, const uint8_t *used, struct ec_
 	 * model and the same robust cost */
 	struct fpoint xe = fpoint_make(X, G);
 	double c_end = frame_robust_cost(&fs, &xe, &nz, trim2);
+	double tau_end = oc ? oc->tau_ns : 0;
+	if (oc && !oc_set_tau(&fs, oc->tau0_ns))   /* the start's offset: worked at the start */
+		return EC_ENUMERIC;
 	struct fset fs0 = fs;
 	struct fpoint x0 = fpoint_make(X0, G0);
 	frame_trim(&fs0, &x0, &nz, trim2);
-	iters += frame_lm(&fs0, &X0, &G0, &nz, FRAME_CHECK_ITER, 1);
+	iters += frame_lm(&fs0, &X0, &G0, &nz, FRAME_CHECK_ITER, FIX_X | FIX_TAU);
 	x0 = fpoint_make(X0, G0);
 	double c_start = frame_robust_cost(&fs, &x0, &nz, trim2);
 	out->kept_start = 0;
@@ -497,9 +638,12 @@ int he_refine_frames(const struct ec_session *s, const uint8_t *used, struct ec_
 		G = G0;
 		out->kept_start = 1;
 		frame_trim(&fs, &x0, &nz, trim2);
+	} else if (oc && !oc_set_tau(&fs, tau_end)) {
+		return EC_ENUMERIC;
 	}
 	struct fpoint xf = fpoint_make(X, G);
-	x_std(&fs, &xf, &nz, &out->rot_std_rad, &out->trans_std_mm);
+	x_std(&fs, &xf, &nz, &out->rot_std_rad, &out->trans_std_mm, &out->tau_sd_ns);
+	out->tau_ns = oc ? oc->tau_ns : 0;
 	out->X = X;
 	out->G = G;
 	out->nz = nz;

@@ -62,18 +62,18 @@ static inline int chol_inplace(double *L, int np)
 	return 1;
 }
 
-/* Solves (H + lambda diag(H)) x = -g by Cholesky for an np x np system (np <= 12);
+/* Solves (H + lambda diag(H)) x = -g by Cholesky for an np x np system (np <= 13);
  * 0 when not positive definite. */
 static inline int solve_n(const double *H, const double *g, double lambda, double *x, int np)
 {
-	double L[144];
+	double L[169];
 	for (int i = 0; i < np * np; i++)
 		L[i] = H[i];
 	for (int i = 0; i < np; i++)
 		L[(np + 1) * i] += lambda * H[(np + 1) * i];
 	if (!chol_inplace(L, np))
 		return 0;
-	double y[12];
+	double y[13];
 	for (int i = 0; i < np; i++) {
 		double v = -g[i];
 		for (int k = 0; k < i; k++)
@@ -119,6 +119,9 @@ struct fnoise {
 	double r[3];   /* rotation, per camera axis, rad^2 */
 	double t[3];   /* translation, per camera axis, mm^2 */
 	double b;      /* hand rotation per component, rad^2, through the lever arm */
+	/* offset mode (0 otherwise): the hand's interpolated noise varies by frame */
+	double hr, ht; /* hand rotation (rad^2) and translation (mm^2) variance per component */
+	double kbar;   /* mean interpolation factor the fit above stands for */
 };
 
 struct frefine_out {
@@ -128,12 +131,32 @@ struct frefine_out {
 	double cost_start, cost_end;
 	int kept_start;
 	double rot_std_rad, trans_std_mm;   /* predicted standard errors of X */
+	double tau_ns, tau_sd_ns;           /* offset mode: the offset and its standard error */
 	uint8_t inlier[EC_MAX_FRAMES];   /* by frame index: 1 for an inlier frame */
 };
 
+struct sync_sample;
+
+/* The offset mode of the frame refinement (timeoffset.h): frame i's hand pose is the
+ * hand stream interpolated at t_i - tau, tau a 13th parameter (in ms inside the LM). */
+struct he_offset {
+	const struct sync_sample *hand;
+	uint32_t n_hand;
+	int64_t max_gap_ns;
+	struct ec_session *s;     /* the pairs: t_ns and E given, H rewritten at each tau */
+	double (*vel)[6];         /* hand velocity at each pair (rad/s, mm/s) */
+	double *kappa;            /* hand noise variance factor at each pair: (1-u)^2 + u^2 */
+	double *dkappa;           /* its derivative along the offset, per ms */
+	double hr, ht;            /* the hand stream's noise variances (rad^2, mm^2 per component) */
+	double tau0_ns, range_ns; /* start, and the largest move from it */
+	double tau_ns;            /* the offset s holds the hand poses for */
+};
+
 /* The refinement of X and G over the frames with used[i] = 1 (by frame index, s->n
- * entries), from X0 (handeye_frames.c). Returns EC_OK, EC_ENUMERIC, EC_ESTATE. */
+ * entries), from X0 (handeye_frames.c); with oc (else NULL) the offset too, over oc->s
+ * (s is then ignored). Returns EC_OK, EC_ENUMERIC, EC_ESTATE, and EC_ENOTFOUND (offset
+ * mode: a frame's hand pose cannot be interpolated at the start). */
 int he_refine_frames(const struct ec_session *s, const uint8_t *used, struct ec_pose X0,
-		     const struct handeye_options *o, struct frefine_out *out);
+		     const struct handeye_options *o, struct he_offset *oc, struct frefine_out *out);
 
 #endif

@@ -259,16 +259,23 @@ static struct ec_pose outlier_pose(struct synth_rng *r, int kind, struct ec_pose
 
 static int finite_nonneg(double v) { return isfinite(v) && v >= 0; }
 
-int synth_generate(const struct synth_params *p, struct ec_session *out, struct synth_truth *truth,
-		   struct synth_trajectory *traj)
+int synth_params_check(const struct synth_params *p)
 {
-	if (!p || !out || !truth)
+	if (!p)
 		return EC_EARG;
 	if (p->n_frames < 2 || p->n_frames > EC_MAX_FRAMES || !isfinite(p->rate_hz) || !(p->rate_hz > 0) ||
 	    p->rate_hz > 1000 || !finite_nonneg(p->eye_noise_deg) || !finite_nonneg(p->eye_noise_mm) ||
 	    !finite_nonneg(p->eye_noise_depth_mm) || !finite_nonneg(p->hand_noise_deg) ||
 	    !finite_nonneg(p->hand_noise_mm) || !finite_nonneg(p->outlier_fraction) ||
 	    p->outlier_fraction > 0.5 || !isfinite(p->time_offset_s) || fabs(p->time_offset_s) > 1.0)
+		return EC_EARG;
+	return EC_OK;
+}
+
+int synth_generate(const struct synth_params *p, struct ec_session *out, struct synth_truth *truth,
+		   struct synth_trajectory *traj)
+{
+	if (!p || !out || !truth || synth_params_check(p) != EC_OK)
 		return EC_EARG;
 
 	struct synth_trajectory tr;

@@ -14,12 +14,6 @@
 
 #define WAIT_MARGIN_NS 100000000LL    /* extra wait for a late tracker frame: 100 ms */
 #define MAX_ABS_LATENCY_NS 10000000000LL
-#define LAT_DEFAULT_MAX_NS 250000000LL
-#define LAT_DEFAULT_STEP_NS 1000000LL
-#define LAT_DEFAULT_BASE_NS 100000000LL
-#define LAT_MAX_CANDIDATES 4001
-#define LAT_MIN_INTERVALS 20
-#define LAT_MIN_SPEED_RAD_S 1e-3
 
 struct view {
 	const struct sync_sample *a;
@@ -201,165 +195,38 @@ int sync_next_pair(struct sync *s, int64_t now_ns, struct sync_pair *out)
 
 /* ---- latency ---- */
 
-/* Mean squared difference of eye and hand angular speeds with the hand shifted by tau,
- * each speed the rotation angle over a baseline of about base_ns (from an eye sample to
- * the first valid one at least base_ns later) divided by its duration; *n_used
- * intervals compared. Returns INFINITY when too few overlap. A baseline longer than one
- * frame keeps the eye's pose noise from dominating the speed: the angle between two
- * noisy poses is biased upwards, most where the true speed is low. */
-static double lat_cost(const struct view *hand, const struct sync_sample *eye, uint32_t n_eye,
-		       const struct sync_config *cfg, int64_t base_ns, int64_t tau, uint32_t *n_used)
-{
-	double sum = 0;
-	uint32_t used = 0, j = 0;
-	for (uint32_t k = 0; k < n_eye; k++) {
-		const struct sync_sample *e0 = &eye[k];
-		if (!e0->valid)
-			continue;
-		if (j <= k)
-			j = k + 1;
-		while (j < n_eye && eye[j].t_ns - e0->t_ns < base_ns)
-			j++;
-		if (j >= n_eye)
-			break;
-		const struct sync_sample *e1 = &eye[j];
-		if (!e1->valid || e1->t_ns - e0->t_ns > base_ns + cfg->max_gap_ns)
-			continue;
-		double dt_s = (double)(e1->t_ns - e0->t_ns) * 1e-9;
-		double w_eye = ec_quat_angle_between(e0->H.q, e1->H.q) / dt_s;
-		struct ec_pose h0, h1;
-		if (interp(hand, cfg, e0->t_ns - tau, &h0, NULL) == EC_OK &&
-		    interp(hand, cfg, e1->t_ns - tau, &h1, NULL) == EC_OK) {
-			double w_hand = ec_quat_angle_between(h0.q, h1.q) / dt_s;
-			double d = w_eye - w_hand;
-			sum += d * d;
-			used++;
-		}
-	}
-	*n_used = used;
-	return used >= LAT_MIN_INTERVALS ? sum / used : INFINITY;
-}
-
-static int strictly_increasing(const struct sync_sample *a, uint32_t n)
-{
-	for (uint32_t i = 1; i < n; i++)
-		if (a[i].t_ns <= a[i - 1].t_ns)
-			return 0;
-	return 1;
-}
-
-/* k-th smallest of v[0..n-1] (v is reordered): Hoare's selection */
-static double kth(double *v, int n, int k)
-{
-	int lo = 0, hi = n - 1;
-	while (lo < hi) {
-		double p = v[lo + (hi - lo) / 2];
-		int i = lo, j = hi;
-		while (i <= j) {
-			while (v[i] < p)
-				i++;
-			while (v[j] > p)
-				j--;
-			if (i <= j) {
-				double t = v[i];
-				v[i] = v[j];
-				v[j] = t;
-				i++;
-				j--;
-			}
-		}
-		if (k <= j)
-			hi = j;
-		else if (k >= i)
-			lo = i;
-		else
-			return v[k];
-	}
-	return v[k];
-}
-
+/* The core estimator (timeoffset.h): the same angular-speed alignment as the offline
+ * path, with the sync configuration's max_gap_ns. */
 int sync_estimate_latency(const struct sync_sample *hand, uint32_t n_hand, const struct sync_sample *eye,
 			  uint32_t n_eye, const struct sync_config *cfg, const struct sync_latency_opts *opts,
 			  struct sync_latency *out)
 {
 	if (!hand || !eye || !out || sync_config_check(cfg) != EC_OK || n_hand < 2 || n_eye < 2)
 		return EC_EARG;
-	int64_t max_ns = opts && opts->max_ns ? opts->max_ns : LAT_DEFAULT_MAX_NS;
-	int64_t step_ns = opts && opts->step_ns ? opts->step_ns : LAT_DEFAULT_STEP_NS;
-	int64_t base_ns = opts && opts->baseline_ns ? opts->baseline_ns : LAT_DEFAULT_BASE_NS;
-	if (max_ns <= 0 || step_ns <= 0 || base_ns <= 0 || base_ns > 1000000000LL || max_ns / step_ns > (LAT_MAX_CANDIDATES - 1) / 2)
-		return EC_EARG;
-	if (!strictly_increasing(hand, n_hand) || !strictly_increasing(eye, n_eye))
-		return EC_EARG;
-	for (uint32_t i = 0; i < n_hand; i++)
-		if (hand[i].valid && !ec_pose_is_finite(hand[i].H))
-			return EC_EARG;
-	for (uint32_t i = 0; i < n_eye; i++)
-		if (eye[i].valid && !ec_pose_is_finite(eye[i].H))
-			return EC_EARG;
-
-	/* the signal: the eye's own angular speed, over the same baselines as the cost */
-	double sp = 0;
-	uint32_t n_sp = 0;
-	for (uint32_t k = 0, j = 1; k < n_eye; k++) {
-		if (!eye[k].valid)
-			continue;
-		if (j <= k)
-			j = k + 1;
-		while (j < n_eye && eye[j].t_ns - eye[k].t_ns < base_ns)
-			j++;
-		if (j >= n_eye)
-			break;
-		int64_t dt = eye[j].t_ns - eye[k].t_ns;
-		if (!eye[j].valid || dt > base_ns + cfg->max_gap_ns)
-			continue;
-		double w = ec_quat_angle_between(eye[k].H.q, eye[j].H.q) / ((double)dt * 1e-9);
-		sp += w * w;
-		n_sp++;
+	struct timeoffset_opts to = {0};
+	if (opts) {
+		to.max_ns = opts->max_ns;
+		to.step_ns = opts->step_ns;
+		to.baseline_ns = opts->baseline_ns;
 	}
-	if (n_sp < LAT_MIN_INTERVALS)
-		return EC_ENUMERIC;
-	double speed_rms = sqrt(sp / n_sp);
-	if (speed_rms < LAT_MIN_SPEED_RAD_S)
-		return EC_ENUMERIC;
-
-	struct view hv = {hand, 0, n_hand, n_hand};
-	int32_t half = (int32_t)(max_ns / step_ns);
-	uint32_t n_c = (uint32_t)(2 * half + 1);
-	double cost[LAT_MAX_CANDIDATES], sorted[LAT_MAX_CANDIDATES];
-	uint32_t best = 0, n_finite = 0;
-	for (uint32_t c = 0; c < n_c; c++) {
-		uint32_t used;
-		cost[c] = lat_cost(&hv, eye, n_eye, cfg, base_ns, (int64_t)((int32_t)c - half) * step_ns, &used);
-		if (isfinite(cost[c])) {
-			sorted[n_finite++] = cost[c];
-			if (!isfinite(cost[best]) || cost[c] < cost[best])
-				best = c;
-		}
+	if (to.max_ns < 0 || to.step_ns < 0 || to.baseline_ns < 0)
+		return EC_EARG;
+	to.max_gap_ns = cfg->max_gap_ns;
+	struct timeoffset_coarse c;
+	int rc = timeoffset_coarse(hand, n_hand, eye, n_eye, &to, &c);
+	if (rc != EC_OK) {
+		if (rc == EC_ENUMERIC)
+			out->reason = (int)c.reason;
+		return rc;
 	}
-	if (n_finite < 3 || !isfinite(cost[best]))
-		return EC_ENUMERIC;
-	if (best == 0 || best == n_c - 1 || !isfinite(cost[best - 1]) || !isfinite(cost[best + 1]))
-		return EC_ENUMERIC;   /* the minimum is not inside the searched range */
-	double cm = cost[best - 1], c0 = cost[best], cp = cost[best + 1];
-	double den = cm - 2 * c0 + cp;
-	double frac = den > 0 ? 0.5 * (cm - cp) / den : 0;
-	if (frac > 0.5)
-		frac = 0.5;
-	if (frac < -0.5)
-		frac = -0.5;
-	double median = kth(sorted, (int)n_finite, (int)n_finite / 2);
-	int64_t tau = (int64_t)llround(((double)((int32_t)best - half) + frac) * (double)step_ns);
-	uint32_t used;
-	double c_at = lat_cost(&hv, eye, n_eye, cfg, base_ns, tau, &used);
-	if (!isfinite(c_at))
-		return EC_ENUMERIC;
 	struct sync_latency r;
-	r.latency_ns = tau;
-	r.rms_rad_s = sqrt(c_at);
-	r.speed_rms_rad_s = speed_rms;
-	r.contrast = c0 > 0 ? median / c0 : INFINITY;
-	r.n_used = used;
+	r.latency_ns = c.offset_ns;
+	r.rms_rad_s = c.rms_rad_s;
+	r.speed_rms_rad_s = c.speed_rms_rad_s;
+	r.contrast = c.contrast;
+	r.n_used = c.n_used;
+	r.sd_ns = c.sd_ns;
+	r.reason = TIMEOFFSET_OK;
 	*out = r;
 	return EC_OK;
 }

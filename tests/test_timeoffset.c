@@ -1,0 +1,193 @@
+/*
+ * test_timeoffset.c — the time-offset estimator on two unsynchronized synthetic streams
+ * (synth_generate_streams: camera 30 Hz, tracker 60 Hz, default noise): the hand
+ * interpolation and its derivative against finite differences, the coarse estimate
+ * with its figures, the clear failure on a constant angular speed, the joint
+ * refinement of (X, G, offset) to within 1 ms on the issue's offsets with X as accurate
+ * as with the true offset given, and the argument errors.
+ */
+#include "ec_test.h"
+
+#include <string.h>
+
+#include "endocal/ec.h"
+#include "endocal/metrics.h"
+#include "endocal/synth.h"
+#include "endocal/timeoffset.h"
+
+#define MS 1000000LL
+#define HAND_CAP 40000
+#define JOINT_TOL_MS 1.0       /* the target */
+#define COARSE_TOL_MS 10.0     /* the speeds alone: up to half a tracker period */
+#define X_ROT_SLACK_DEG 0.03   /* X error with the estimated offset vs with the truth given */
+#define X_TRANS_SLACK_MM 0.3
+
+static struct sync_sample hand[HAND_CAP], eye[EC_MAX_FRAMES];
+static uint32_t n_hand;
+static struct synth_truth truth;
+static struct calib_work cw;
+static struct timeoffset_work tw;
+static struct ec_session pairs;
+
+static void streams(double offset_ms, uint64_t seed, uint32_t frames)
+{
+	struct synth_params p;
+	synth_params_default(&p);
+	p.n_frames = frames;
+	p.seed = seed;
+	p.time_offset_s = offset_ms * 1e-3;
+	assert_int_equal(synth_generate_streams(&p, 60.0, 1.0, hand, HAND_CAP, &n_hand, eye, &truth), EC_OK);
+}
+
+static void test_interpolate(void **state)
+{
+	(void)state;
+	streams(0, 3, 60);
+	struct ec_pose P, P2;
+	double vel[6], v2[6];
+	uint32_t seg;
+	int64_t t = hand[10].t_ns + 5 * MS;
+	assert_int_equal(timeoffset_interpolate(hand, n_hand, 50 * MS, t, &P, vel, &seg), EC_OK);
+	assert_int_equal(seg, 10);
+	/* the velocity is the derivative within the segment */
+	const int64_t h = 1 * MS;
+	assert_int_equal(timeoffset_interpolate(hand, n_hand, 50 * MS, t + h, &P2, v2, NULL), EC_OK);
+	struct ec_vec3 w = ec_quat_to_rotvec(ec_quat_mul(P2.q, ec_quat_conj(P.q)));
+	assert_double_equal(w.x / 1e-3, vel[0], 1e-4);
+	assert_double_equal(w.y / 1e-3, vel[1], 1e-4);
+	assert_double_equal(w.z / 1e-3, vel[2], 1e-4);
+	assert_double_equal((P2.t.x - P.t.x) / 1e-3, vel[3], 1e-6);
+	/* exact hit, outside, a gap, an invalid sample */
+	assert_int_equal(timeoffset_interpolate(hand, n_hand, 50 * MS, hand[4].t_ns, &P, NULL, NULL), EC_OK);
+	assert_double_equal(ec_pose_trans_diff_mm(P, hand[4].H), 0, 1e-12);
+	assert_int_equal(timeoffset_interpolate(hand, n_hand, 50 * MS, hand[0].t_ns - 1, &P, NULL, NULL), EC_ENOTFOUND);
+	assert_int_equal(timeoffset_interpolate(hand, n_hand, 50 * MS, hand[n_hand - 1].t_ns + 1, &P, NULL, NULL),
+			 EC_EAGAIN);
+	assert_int_equal(timeoffset_interpolate(hand, n_hand, 10 * MS, t, &P, NULL, NULL), EC_ENOTFOUND);
+	hand[11].valid = 0;
+	assert_int_equal(timeoffset_interpolate(hand, n_hand, 50 * MS, t, &P, NULL, NULL), EC_ENOTFOUND);
+	hand[11].valid = 1;
+	assert_int_equal(timeoffset_interpolate(NULL, 3, 50 * MS, t, &P, NULL, NULL), EC_EARG);
+}
+
+static void test_coarse(void **state)
+{
+	(void)state;
+	const double truths[] = {-50, 8, 33};
+	for (int i = 0; i < 3; i++) {
+		streams(truths[i], 11, 300);
+		struct timeoffset_coarse c;
+		assert_int_equal(timeoffset_coarse(hand, n_hand, eye, 300, NULL, &c), EC_OK);
+		print_message("coarse: truth %.1f ms, estimate %.2f ms (sd %.2f), contrast %.1f, n %u\n", truths[i],
+			      c.offset_ns / 1e6, c.sd_ns / 1e6, c.contrast, c.n_used);
+		assert_true(fabs(c.offset_ns / 1e6 - truths[i]) < COARSE_TOL_MS);
+		assert_true(c.contrast > TIMEOFFSET_MIN_CONTRAST);
+		assert_true(c.sd_ns > 0 && isfinite(c.sd_ns));
+	}
+}
+
+/* a camera turning at a constant 40 deg/s about its optical axis: no speed variation */
+static void test_too_smooth(void **state)
+{
+	(void)state;
+	const double w = 40 * M_PI / 180;
+	for (uint32_t j = 0; j < 600; j++) {
+		double t = j / 60.0;
+		hand[j].t_ns = llround(t * 1e9);
+		hand[j].valid = 1;
+		hand[j].H.q = ec_quat_from_rotvec(ec_v3(0, 0, w * (t + 0.02)));
+		hand[j].H.t = ec_v3(10, 20, 30);
+	}
+	for (uint32_t k = 0; k < 280; k++) {
+		double t = 0.3 + k / 30.0;
+		eye[k].t_ns = llround(t * 1e9);
+		eye[k].valid = 1;
+		eye[k].H.q = ec_quat_from_rotvec(ec_v3(0, 0, -w * t));
+		eye[k].H.t = ec_v3(0, 0, 100);
+	}
+	struct timeoffset_coarse c;
+	c.offset_ns = 777;
+	assert_int_equal(timeoffset_coarse(hand, 600, eye, 280, NULL, &c), EC_ENUMERIC);
+	assert_int_equal(c.reason, TIMEOFFSET_TOO_SMOOTH);
+	assert_int_equal(c.offset_ns, 777);
+	assert_non_null(strstr(timeoffset_reason_str(c.reason), "too smooth"));
+	/* the calibration says so too, at the coarse step */
+	struct timeoffset_calib tc;
+	struct calib_report rep;
+	assert_int_equal(timeoffset_calibrate(hand, 600, eye, 280, NULL, 1, 0, NULL, &cw, &tw, &pairs, &rep, &tc),
+			 EC_ENUMERIC);
+	assert_int_equal(tc.stage, TIMEOFFSET_ST_COARSE);
+	assert_int_equal(tc.coarse.reason, TIMEOFFSET_TOO_SMOOTH);
+}
+
+static double rot_err(struct ec_pose X) { return ec_pose_rot_diff_deg(X, truth.X_marker_from_camera); }
+static double trans_err(struct ec_pose X) { return ec_pose_trans_diff_mm(X, truth.X_marker_from_camera); }
+
+static void test_joint(void **state)
+{
+	(void)state;
+	const double truths[] = {-50, -17, 0, 8, 33, 80};
+	for (int i = 0; i < 6; i++) {
+		streams(truths[i], 5, 300);
+		struct timeoffset_calib tc;
+		struct calib_report rep;
+		assert_int_equal(timeoffset_calibrate(hand, n_hand, eye, 300, NULL, 1, 0, NULL, &cw, &tw, &pairs, &rep, &tc),
+				 EC_OK);
+		double er = rot_err(rep.X), et = trans_err(rep.X);
+		/* the same session with the true offset given */
+		struct timeoffset_calib tg;
+		struct calib_report rg;
+		assert_int_equal(timeoffset_calibrate(hand, n_hand, eye, 300, NULL, 0, llround(truths[i] * 1e6), NULL, &cw,
+						      &tw, &pairs, &rg, &tg),
+				 EC_OK);
+		print_message("joint: truth %6.1f ms, coarse %7.2f, joint %7.3f ms (sd %.3f); X error %.4f deg %.3f mm "
+			      "(truth given: %.4f deg %.3f mm)\n",
+			      truths[i], tc.coarse.offset_ns / 1e6, tc.joint.offset_ns / 1e6, tc.offset_sd_ns / 1e6, er, et,
+			      rot_err(rg.X), trans_err(rg.X));
+		assert_true(fabs(tc.joint.offset_ns / 1e6 - truths[i]) < JOINT_TOL_MS);
+		assert_true(tc.offset_sd_ns > 0 && tc.offset_sd_ns < 1e6);
+		assert_true(er < rot_err(rg.X) + X_ROT_SLACK_DEG);
+		assert_true(et < trans_err(rg.X) + X_TRANS_SLACK_MM);
+		assert_int_equal(tc.stage, TIMEOFFSET_ST_DONE);
+	}
+}
+
+static void test_errors(void **state)
+{
+	(void)state;
+	streams(0, 2, 50);
+	struct timeoffset_coarse c;
+	assert_int_equal(timeoffset_coarse(NULL, n_hand, eye, 50, NULL, &c), EC_EARG);
+	assert_int_equal(timeoffset_coarse(hand, 1, eye, 50, NULL, &c), EC_EARG);
+	struct timeoffset_opts bad = {0};
+	bad.max_ns = 10000 * MS;
+	bad.step_ns = 1;
+	assert_int_equal(timeoffset_coarse(hand, n_hand, eye, 50, &bad, &c), EC_EARG);
+	int64_t keep = eye[3].t_ns;
+	eye[3].t_ns = eye[2].t_ns;   /* not strictly increasing */
+	assert_int_equal(timeoffset_coarse(hand, n_hand, eye, 50, NULL, &c), EC_EARG);
+	eye[3].t_ns = keep;
+	/* the eye beyond the hand's span: too few intervals */
+	for (uint32_t k = 0; k < 50; k++)
+		eye[k].t_ns += 1000000 * MS;
+	assert_int_equal(timeoffset_coarse(hand, n_hand, eye, 50, NULL, &c), EC_ENUMERIC);
+	assert_int_equal(c.reason, TIMEOFFSET_TOO_FEW);
+	uint32_t un;
+	assert_int_equal(timeoffset_pair(hand, n_hand, eye, 50, 0, 50 * MS, &pairs, &un), EC_OK);
+	assert_int_equal(pairs.n, 0);
+	assert_int_equal(un, 50);
+	struct timeoffset_result r;
+	assert_int_equal(timeoffset_refine(hand, n_hand, &pairs, NULL, 0, truth.X_marker_from_camera, 0, NULL, NULL, &tw,
+					   &r),
+			 EC_ENOTFOUND);
+	assert_int_equal(timeoffset_pair(hand, n_hand, eye, 50, 0, 0, &pairs, &un), EC_EARG);
+}
+
+int main(void)
+{
+	const struct CMUnitTest tests[] = {
+		cmocka_unit_test(test_interpolate), cmocka_unit_test(test_coarse), cmocka_unit_test(test_too_smooth),
+		cmocka_unit_test(test_joint),       cmocka_unit_test(test_errors),
+	};
+	return cmocka_run_group_tests(tests, NULL, NULL);
+}
