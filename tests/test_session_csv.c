@@ -366,7 +366,7 @@ static void test_truth_read(void **state)
 	assert_int_equal(session_truth_read(NULL, &X, &err), EC_EARG);
 }
 
-static struct session_stamped_pose stamped[800], stamped_keep[800];
+static struct session_stamped_pose stamped[8000], stamped_keep[8000];
 
 static void test_eth_reader(void **state)
 {
@@ -375,8 +375,8 @@ static void test_eth_reader(void **state)
 	size_t n = 0;
 	struct session_error err;
 	snprintf(path, sizeof path, "%s/tests/data/ethz-prime-sense-1/2017-04-09-18-13-10_vicon_prime_sense.csv", top());
-	assert_int_equal(session_eth_read(path, stamped, 800, &n, &err), EC_OK);
-	assert_int_equal(n, 676);
+	assert_int_equal(session_eth_read(path, stamped, 8000, &n, &err), EC_OK);
+	assert_int_equal(n, 7093);   /* the whole recording */
 	/* first line: 1491754390.48, 0.333082731203, -1.01325864959, 0.405382691011,
 	 * 0.0768004291732, 0.091140838455, -0.694495213352, 0.709557214237 */
 	assert_double_equal(stamped[0].t_s, 1491754390.48, 0);
@@ -388,11 +388,11 @@ static void test_eth_reader(void **state)
 		assert_true(stamped[k].t_s >= stamped[k - 1].t_s);
 	snprintf(path, sizeof path, "%s/tests/data/ethz-prime-sense-1/2017-04-09-18-13-10_W_camera_rgb_image_raw.csv",
 		 top());
-	assert_int_equal(session_eth_read(path, stamped, 800, &n, &err), EC_OK);
-	assert_int_equal(n, 100);
+	assert_int_equal(session_eth_read(path, stamped, 8000, &n, &err), EC_OK);
+	assert_int_equal(n, 1533);
 	assert_double_equal(stamped[0].T.t.z, 873.78549712804932, 1e-9);
 	/* the camera poses lie within the Vicon stream's time span */
-	assert_true(stamped[0].t_s > 1491754390.48 && stamped[99].t_s < 1491754397.23);
+	assert_true(stamped[0].t_s > 1491754390.48 && stamped[1532].t_s < 1491754461.41);
 	/* errors: capacity, then text cases; out and n untouched */
 	memcpy(stamped_keep, stamped, sizeof stamped);
 	size_t n_keep = n;

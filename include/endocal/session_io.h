@@ -102,6 +102,19 @@ struct session_stamped_pose {
 int session_eth_read(const char *path, struct session_stamped_pose *out, size_t cap, size_t *n,
 		     struct session_error *err);
 
+/* One pose stream in either format: SESSION_STREAM_ETHZ as session_eth_read, or
+ * SESSION_STREAM_ENDOCAL, the project's stamped CSV: the header line
+ * SESSION_STREAM_HEADER, then "t,x,y,z,qw,qx,qy,qz" per line (seconds, mm, w FIRST),
+ * fields named as in the header in errors. Both: |t| < SESSION_STREAM_MAX_T_S, times
+ * non-decreasing (equal times are the caller's to judge). line_of (NULL, or cap
+ * entries) receives the 1-based line of each pose. Same return codes as
+ * session_eth_read (EC_EPARSE also for a wrong header; EC_EARG for an unknown format). */
+#define SESSION_STREAM_HEADER "t,x,y,z,qw,qx,qy,qz"
+#define SESSION_STREAM_MAX_T_S 9e9   /* |t| limit of a stream: t_ns stays inside int64 (wall-clock stamps fit) */
+enum session_stream_format { SESSION_STREAM_ENDOCAL, SESSION_STREAM_ETHZ };
+int session_stream_read(const char *path, enum session_stream_format fmt, struct session_stamped_pose *out,
+			uint32_t *line_of, size_t cap, size_t *n, struct session_error *err);
+
 /* The ground truth of `--truth FILE`: a JSON object whose key X_marker_from_camera is a
  * 4x4 row-major matrix in mm (nested [[...],...] or flat 16 numbers), as `endocal synth`
  * writes it. Returns EC_OK; EC_ENOTFOUND (no file, or no such key: err->field names it);

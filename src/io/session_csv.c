@@ -603,9 +603,47 @@ int session_truth_read(const char *path, struct ec_pose *X, struct session_error
 
 static const char *const eth_col[8] = {"t", "x", "y", "z", "qx", "qy", "qz", "qw"};
 
+static const char *const stream_col[8] = {"t", "x", "y", "z", "qw", "qx", "qy", "qz"};
+
+/* The header of the project's stamped stream, blanks ignored. */
+static int is_stream_header(const char *s, size_t len)
+{
+	static const char want[] = SESSION_STREAM_HEADER;
+	size_t k = 0;
+	for (size_t i = 0; i < len; i++) {
+		if (is_blank(s[i]))
+			continue;
+		if (k >= sizeof want - 1 || s[i] != want[k])
+			return 0;
+		k++;
+	}
+	return k == sizeof want - 1;
+}
+
+static int stamped_read(const char *path, enum session_stream_format fmt, struct session_stamped_pose *out,
+			uint32_t *line_of, size_t cap, size_t *n, struct session_error *err);
+
 int session_eth_read(const char *path, struct session_stamped_pose *out, size_t cap, size_t *n,
 		     struct session_error *err)
 {
+	return stamped_read(path, SESSION_STREAM_ETHZ, out, NULL, cap, n, err);
+}
+
+int session_stream_read(const char *path, enum session_stream_format fmt, struct session_stamped_pose *out,
+			uint32_t *line_of, size_t cap, size_t *n, struct session_error *err)
+{
+	if (fmt != SESSION_STREAM_ENDOCAL && fmt != SESSION_STREAM_ETHZ) {
+		err_begin(err, path);
+		return fail(err, EC_EARG, 0, "", "unknown stream format %d", (int)fmt);
+	}
+	return stamped_read(path, fmt, out, line_of, cap, n, err);
+}
+
+static int stamped_read(const char *path, enum session_stream_format fmt, struct session_stamped_pose *out,
+			uint32_t *line_of, size_t cap, size_t *n, struct session_error *err)
+{
+	const char *const *col = fmt == SESSION_STREAM_ETHZ ? eth_col : stream_col;
+	int want_header = fmt == SESSION_STREAM_ENDOCAL;
 	err_begin(err, path);
 	if (!path || !out || !n || !err || cap == 0)
 		return fail(err, EC_EARG, 0, "", "invalid argument (NULL, or capacity 0)");
@@ -615,8 +653,11 @@ int session_eth_read(const char *path, struct session_stamped_pose *out, size_t 
 	if (rc != EC_OK)
 		return rc;
 	struct session_stamped_pose *tmp = malloc(cap * sizeof *tmp);
-	if (!tmp) {
+	uint32_t *ltmp = malloc(cap * sizeof *ltmp);
+	if (!tmp || !ltmp) {
 		free(text);
+		free(tmp);
+		free(ltmp);
 		return fail(err, EC_ESYS, 0, "", "out of memory for %zu poses", cap);
 	}
 	size_t count = 0, pos = 0;
@@ -637,6 +678,16 @@ int session_eth_read(const char *path, struct session_stamped_pose *out, size_t 
 			k++;
 		if (k == e)
 			continue;   /* blank lines carry nothing */
+		if (want_header) {
+			want_header = 0;
+			if (!is_stream_header(text + a, e - a)) {
+				char shown[64];
+				show(shown, sizeof shown, text + a, e - a);
+				rc = fail(err, EC_EPARSE, line, "", "header '%s' is not '" SESSION_STREAM_HEADER "'", shown);
+				break;
+			}
+			continue;
+		}
 		if (count >= cap) {
 			rc = fail(err, EC_ECAPACITY, line, "", "more than %zu poses (the capacity given)", cap);
 			break;
@@ -654,7 +705,7 @@ int session_eth_read(const char *path, struct session_stamped_pose *out, size_t 
 			while (fe > b && is_blank(text[fe - 1]))
 				fe--;
 			if (parse_number(text + b, fe - b, &v[c], msg, sizeof msg)) {
-				rc = fail(err, EC_EPARSE, line, eth_col[c], "%s", msg);
+				rc = fail(err, EC_EPARSE, line, col[c], "%s", msg);
 				break;
 			}
 			if (q >= e) {
@@ -663,12 +714,12 @@ int session_eth_read(const char *path, struct session_stamped_pose *out, size_t 
 			}
 			q++;
 			if (c == 7)
-				rc = fail(err, EC_EPARSE, line, "", "extra field after 'qw' (a line has 8 fields)");
+				rc = fail(err, EC_EPARSE, line, "", "extra field after '%s' (a line has 8 fields)", col[7]);
 		}
 		if (rc != EC_OK)
 			break;
 		if (c < 8) {
-			rc = fail(err, EC_EPARSE, line, eth_col[c], "missing field (line has %d of 8 fields)", c);
+			rc = fail(err, EC_EPARSE, line, col[c], "missing field (line has %d of 8 fields)", c);
 			break;
 		}
 		if (count && v[0] < tmp[count - 1].t_s) {
@@ -676,15 +727,24 @@ int session_eth_read(const char *path, struct session_stamped_pose *out, size_t 
 				  tmp[count - 1].t_s);
 			break;
 		}
-		double qv[4] = {v[7], v[4], v[5], v[6]}, norm;   /* w last in the file */
+		if (fabs(v[0]) >= SESSION_STREAM_MAX_T_S) {
+			rc = fail(err, EC_EPARSE, line, "t", "time %.17g s out of range (|t| < %g)", v[0], SESSION_STREAM_MAX_T_S);
+			break;
+		}
+		int eth = fmt == SESSION_STREAM_ETHZ;
+		double qv[4] = {v[7], v[4], v[5], v[6]}, norm;   /* ethz: w last in the file */
+		if (!eth)
+			qv[0] = v[4], qv[1] = v[5], qv[2] = v[6], qv[3] = v[7];
 		struct session_stamped_pose sp;
 		if (read_quat(qv, &sp.T.q, &norm)) {
-			rc = fail(err, EC_EPARSE, line, "qx", "quaternion qx..qw has norm %.9g, not 1 within %g", norm,
-				  SESSION_QUAT_NORM_TOL);
+			rc = fail(err, EC_EPARSE, line, eth ? "qx" : "qw", "quaternion %s has norm %.9g, not 1 within %g",
+				  eth ? "qx..qw" : "qw..qz", norm, SESSION_QUAT_NORM_TOL);
 			break;
 		}
 		sp.t_s = v[0];
-		sp.T.t = ec_v3(v[1] * 1e3, v[2] * 1e3, v[3] * 1e3);   /* m -> mm */
+		double sc = eth ? 1e3 : 1.0;   /* ethz: m -> mm */
+		sp.T.t = ec_v3(v[1] * sc, v[2] * sc, v[3] * sc);
+		ltmp[count] = line;
 		tmp[count++] = sp;
 	}
 	free(text);
@@ -692,9 +752,12 @@ int session_eth_read(const char *path, struct session_stamped_pose *out, size_t 
 		rc = fail(err, EC_EPARSE, 0, "", "no poses in the file");
 	if (rc == EC_OK) {
 		memcpy(out, tmp, count * sizeof *tmp);
+		if (line_of)
+			memcpy(line_of, ltmp, count * sizeof *ltmp);
 		*n = count;
 		err_begin(err, path);
 	}
 	free(tmp);
+	free(ltmp);
 	return rc;
 }
