@@ -114,6 +114,11 @@ int session_eth_read(const char *path, struct session_stamped_pose *out, size_t 
 enum session_stream_format { SESSION_STREAM_ENDOCAL, SESSION_STREAM_ETHZ };
 int session_stream_read(const char *path, enum session_stream_format fmt, struct session_stamped_pose *out,
 			uint32_t *line_of, size_t cap, size_t *n, struct session_error *err);
+/* Writes poses p[0 .. n-1] as a SESSION_STREAM_ENDOCAL file, atomically (path.tmp,
+ * fsync, rename), numbers with %.17g. Returns EC_OK, EC_EARG (NULL, a non-finite pose,
+ * time going back), EC_ENOTFOUND / EC_ESYS (with err filled). */
+int session_stream_write(const char *path, const struct session_stamped_pose *p, size_t n,
+			 struct session_error *err);
 
 /* The ground truth of `--truth FILE`: a JSON object whose key X_marker_from_camera is a
  * 4x4 row-major matrix in mm (nested [[...],...] or flat 16 numbers), as `endocal synth`

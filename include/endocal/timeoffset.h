@@ -202,7 +202,8 @@ struct timeoffset_calib {
 	struct timeoffset_result joint;   /* estimated: the joint refinement */
 	uint32_t eye_unpaired;            /* eye samples left out of the pairs */
 	enum timeoffset_stage stage;      /* the step that failed, or DONE */
-	double ms;                        /* wall time of the whole, when the caller sets it */
+	double coarse_ms, joint_ms;       /* CLOCK_MONOTONIC time of the coarse step and of the
+					     joint refinement (the calibrations not included) */
 };
 
 int timeoffset_calibrate(const struct sync_sample *hand, uint32_t n_hand, const struct sync_sample *eye,

@@ -4,11 +4,20 @@
  */
 #include <math.h>
 #include <string.h>
+#include <time.h>
 
 #include "endocal/ec.h"
 #include "endocal/timeoffset.h"
 
 #define DEFAULT_MAX_GAP_NS 50000000LL
+
+/* CLOCK_MONOTONIC in ms: the only system call here (as in calib.c, for the timings) */
+static double now_ms(void)
+{
+	struct timespec ts;
+	clock_gettime(CLOCK_MONOTONIC, &ts);
+	return (double)ts.tv_sec * 1e3 + (double)ts.tv_nsec * 1e-6;
+}
 
 static int pair_and_run(const struct sync_sample *hand, uint32_t n_hand, const struct sync_sample *eye,
 			uint32_t n_eye, int64_t offset_ns, int64_t gap, const struct calib_options *copt,
@@ -43,7 +52,9 @@ int timeoffset_calibrate(const struct sync_sample *hand, uint32_t n_hand, const 
 	}
 	tc->estimated = 1;
 	tc->stage = TIMEOFFSET_ST_COARSE;
+	double t0 = now_ms();
 	int rc = timeoffset_coarse(hand, n_hand, eye, n_eye, topts, &tc->coarse);
+	tc->coarse_ms = now_ms() - t0;
 	if (rc != EC_OK)
 		return rc;
 	rc = pair_and_run(hand, n_hand, eye, n_eye, tc->coarse.offset_ns, gap, copt, cw, pairs, rep, tc);
@@ -51,7 +62,9 @@ int timeoffset_calibrate(const struct sync_sample *hand, uint32_t n_hand, const 
 		return rc;
 	tc->stage = TIMEOFFSET_ST_JOINT;
 	const struct handeye_options *ho = copt ? &copt->he : NULL;
+	t0 = now_ms();
 	rc = timeoffset_refine(hand, n_hand, pairs, NULL, 0, rep->X, tc->coarse.offset_ns, topts, ho, tw, &tc->joint);
+	tc->joint_ms = now_ms() - t0;
 	if (rc != EC_OK)
 		return rc;
 	int64_t off = (int64_t)llround(tc->joint.offset_ns);

@@ -418,11 +418,11 @@ int session_csv_fwrite(FILE *f, const struct ec_session *s)
 	return ferror(f) ? EC_ESYS : EC_OK;
 }
 
-int session_csv_write(const char *path, const struct ec_session *s, struct session_error *err)
+/* Writes path atomically: write(f, ctx) into path.tmp, fsync, rename. write returns
+ * EC_OK, EC_EARG (what it was given cannot be written: earg_msg) or EC_ESYS. */
+static int atomic_write(const char *path, int (*write)(FILE *f, const void *ctx), const void *ctx,
+			const char *earg_msg, struct session_error *err)
 {
-	err_begin(err, path);
-	if (!path || !s || !err)
-		return fail(err, EC_EARG, 0, "", "invalid argument (NULL path, session or error)");
 	char tmp[sizeof err->file + 8];
 	if (snprintf(tmp, sizeof tmp, "%s.tmp", path) >= (int)sizeof tmp)
 		return fail(err, EC_EARG, 0, "", "path too long");
@@ -430,12 +430,11 @@ int session_csv_write(const char *path, const struct ec_session *s, struct sessi
 	if (!f)
 		return fail(err, errno == ENOENT ? EC_ENOTFOUND : EC_ESYS, 0, "", "cannot create %s: %s", tmp,
 			    strerror(errno));
-	int rc = session_csv_fwrite(f, s);
+	int rc = write(f, ctx);
 	if (rc == EC_EARG) {
 		fclose(f);
 		unlink(tmp);
-		return fail(err, rc, 0, "", "session not writable (more than %d pairs or a non-finite pose)",
-			    EC_MAX_FRAMES);
+		return fail(err, rc, 0, "", "%s", earg_msg);
 	}
 	/* the data must be on disk before the name points at it */
 	if (rc == EC_OK && (fflush(f) != 0 || fsync(fileno(f)) != 0))
@@ -454,6 +453,51 @@ int session_csv_write(const char *path, const struct ec_session *s, struct sessi
 		return fail(err, rc, 0, "", "write failed: %s", strerror(e));
 	}
 	return EC_OK;
+}
+
+static int write_session_cb(FILE *f, const void *ctx) { return session_csv_fwrite(f, ctx); }
+
+int session_csv_write(const char *path, const struct ec_session *s, struct session_error *err)
+{
+	err_begin(err, path);
+	if (!path || !s || !err)
+		return fail(err, EC_EARG, 0, "", "invalid argument (NULL path, session or error)");
+	char msg[96];
+	snprintf(msg, sizeof msg, "session not writable (more than %d pairs or a non-finite pose)", EC_MAX_FRAMES);
+	return atomic_write(path, write_session_cb, s, msg, err);
+}
+
+struct stream_ctx {
+	const struct session_stamped_pose *p;
+	size_t n;
+};
+
+static int write_stream_cb(FILE *f, const void *ctx)
+{
+	const struct stream_ctx *c = ctx;
+	for (size_t k = 0; k < c->n; k++)
+		if (!isfinite(c->p[k].t_s) || !ec_pose_is_finite(c->p[k].T) || (k && c->p[k].t_s < c->p[k - 1].t_s))
+			return EC_EARG;
+	if (fprintf(f, SESSION_STREAM_HEADER "\n") < 0)
+		return EC_ESYS;
+	for (size_t k = 0; k < c->n; k++) {
+		const struct ec_pose *T = &c->p[k].T;
+		if (fprintf(f, "%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g\n", c->p[k].t_s, T->t.x, T->t.y, T->t.z,
+			    T->q.w, T->q.x, T->q.y, T->q.z) < 0)
+			return EC_ESYS;
+	}
+	return EC_OK;
+}
+
+int session_stream_write(const char *path, const struct session_stamped_pose *p, size_t n,
+			 struct session_error *err)
+{
+	err_begin(err, path);
+	if (!path || (!p && n) || !err)
+		return fail(err, EC_EARG, 0, "", "invalid argument (NULL path, poses or error)");
+	struct stream_ctx c = {p, n};
+	return atomic_write(path, write_stream_cb, &c, "stream not writable (a non-finite pose or time going back)",
+			    err);
 }
 
 /* --- viking 4x4 text matrices --- */

@@ -3,6 +3,9 @@
  *
  *   endocal calibrate SESSION.csv [options]
  *   endocal calibrate --viking DIR --frames N [options]   (SciKit-Surgery recording)
+ *   endocal calibrate --hand H.csv --eye E.csv [--format endocal|ethz] [--eye-inverse]
+ *                     [--offset-ms D | --estimate-offset] [--max-gap-ms G] [options]
+ *       two raw, unsynchronized pose streams (calibrate_streams.c)
  *   endocal calibrate [--selection S --motions N --theta-t DEG --json ...]
  *       without a session: asks the running daemon over LCM (as endocal request calibrate)
  *
@@ -18,6 +21,7 @@
 #include <stdlib.h>
 #include <string.h>
 
+#include "calibrate_streams.h"
 #include "cli.h"
 #include "endocal/bus.h"
 #include "endocal/calib.h"
@@ -30,12 +34,16 @@
 
 static struct ec_session session;
 static struct calib_work work;
+static struct streams_info streams;   /* the --hand/--eye path's figures */
+static int have_streams;
 
 static void usage(FILE *f)
 {
 	fprintf(f,
 		"usage: endocal calibrate SESSION.csv [options]\n"
 		"       endocal calibrate --viking DIR --frames N [options]\n"
+		"       endocal calibrate --hand H.csv --eye E.csv [--format endocal|ethz] [--eye-inverse]\n"
+		"                         [--offset-ms D | --estimate-offset] [--max-gap-ms G] [options]\n"
 		"       endocal calibrate [--selection vq|temporal|all] [--motions N] [--theta-t DEG] [--json]\n"
 		"           (no session: the running daemon calibrates its collection, over LCM)\n"
 		"  SESSION.csv has the header " SESSION_CSV_HEADER "\n"
@@ -54,8 +62,16 @@ static void usage(FILE *f)
 		"  --no-robust           refine without trimming motions with large residuals\n"
 		"  --length-scale S      scale lengths by S before the linear step (default: automatic)\n"
 		"  --truth FILE          JSON with X_marker_from_camera (4x4 row-major, mm): report the error\n"
-		"  --json                one JSON object on stdout\n",
-		VQ_DEFAULT_CODEBOOK, CALIB_DEFAULT_THETA_T_DEG);
+		"  --json                one JSON object on stdout\n"
+		"two streams (--hand, --eye): one pose per line, the tracker's T_tracker_from_marker and the\n"
+		"camera's T_camera_from_grid, not synchronized; the tracker is interpolated at the camera stamps\n"
+		"  --format F            endocal (default): header " SESSION_STREAM_HEADER " (s, mm, w first);\n"
+		"                        ethz: no header, t, x, y, z, qx, qy, qz, qw (s, metres, w last)\n"
+		"  --eye-inverse         the eye file holds T_grid_from_camera (ethz's W_E)\n"
+		"  --offset-ms D         camera stamp - tracker stamp of one instant, ms (default 0)\n"
+		"  --estimate-offset     estimate the offset with X (angular speeds, then jointly)\n"
+		"  --max-gap-ms G        largest tracker interval interpolated across (default %g)\n",
+		VQ_DEFAULT_CODEBOOK, CALIB_DEFAULT_THETA_T_DEG, STREAMS_DEFAULT_MAX_GAP_MS);
 }
 
 static int parse_double(const char *opt, const char *s, double lo, double hi, double *out)
@@ -76,6 +92,8 @@ static void print_text(const struct calib_report *r, const struct calib_options 
 {
 	printf("endocal calibrate %s: %s, method %s, selection %s\n", ENDOCAL_VERSION, src, calib_method_name(r->method),
 	       calib_select_name(r->select));
+	if (have_streams)
+		streams_print_text(&streams);
 	print_pose("X", &r->X, r->X_mat4);
 	printf("frames %u; motion pairs %u; pre-selection (theta_t %.1f deg) kept %u, dropped %u small-angle, %u near 180 deg\n",
 	       r->frames, r->build.pairs, o->theta_t_rad * DEG, r->build.kept, r->build.small_angle,
@@ -242,6 +260,8 @@ static int print_json(const struct calib_report *r, const struct calib_options *
 		json_kv_number(&w, "G_spread_rot_rms_deg", r->spread.rot_rms_deg);
 		json_end_object(&w);
 	}
+	if (have_streams)
+		streams_print_json(&w, &streams);
 	json_end_object(&w);
 	int rc = json_finish(&w);
 	fputc('\n', stdout);
@@ -263,7 +283,8 @@ static int wants_offline(int argc, char **argv)
 						 "--selection", "--motions", "--theta-t", "--timeout", "--lcm-url"};
 	for (int i = 1; i < argc; i++) {
 		const char *a = argv[i];
-		if (!strcmp(a, "--viking") || !strncmp(a, "--viking=", 9) || !strcmp(a, "--help") || !strcmp(a, "-h"))
+		if (!strcmp(a, "--viking") || !strncmp(a, "--viking=", 9) || !strcmp(a, "--help") || !strcmp(a, "-h") ||
+		    !strcmp(a, "--hand") || !strncmp(a, "--hand=", 7) || !strcmp(a, "--eye") || !strncmp(a, "--eye=", 6))
 			return 1;
 		if (a[0] != '-')
 			return 1;
@@ -281,7 +302,8 @@ static int cmd_calibrate(int argc, char **argv)
 	if (!wants_offline(argc, argv))
 		return endocal_request_main(argc, argv, "calibrate", BUS_CMD_CALIBRATE);
 	enum { O_METHOD = 256, O_SELECT, O_CODEBOOK, O_ANGLE, O_SEED, O_EXH, O_NOGATE, O_NOREFINE, O_NOROBUST,
-	       O_LSCALE, O_TRUTH, O_JSON, O_VIKING, O_FRAMES };
+	       O_LSCALE, O_TRUTH, O_JSON, O_VIKING, O_FRAMES, O_HAND, O_EYE, O_FORMAT, O_EYEINV, O_OFFSET, O_ESTIMATE,
+	       O_MAXGAP };
 	static const struct option longopts[] = {
 		{"method", required_argument, 0, O_METHOD},      {"select", required_argument, 0, O_SELECT},
 		{"codebook", required_argument, 0, O_CODEBOOK},  {"angle-threshold", required_argument, 0, O_ANGLE},
@@ -290,13 +312,18 @@ static int cmd_calibrate(int argc, char **argv)
 		{"no-robust", no_argument, 0, O_NOROBUST},       {"length-scale", required_argument, 0, O_LSCALE},
 		{"truth", required_argument, 0, O_TRUTH},        {"json", no_argument, 0, O_JSON},
 		{"viking", required_argument, 0, O_VIKING},      {"frames", required_argument, 0, O_FRAMES},
+		{"hand", required_argument, 0, O_HAND},          {"eye", required_argument, 0, O_EYE},
+		{"format", required_argument, 0, O_FORMAT},      {"eye-inverse", no_argument, 0, O_EYEINV},
+		{"offset-ms", required_argument, 0, O_OFFSET},   {"estimate-offset", no_argument, 0, O_ESTIMATE},
+		{"max-gap-ms", required_argument, 0, O_MAXGAP},
 		{"help", no_argument, 0, 'h'},                   {0, 0, 0, 0},
 	};
 	struct calib_options o;
 	calib_options_default(&o);
 	const char *truth = NULL, *viking = NULL;
-	int json = 0;
+	int json = 0, have_offset = 0, stream_opt = 0;
 	double v, frames = 0;
+	struct streams_opts so = {NULL, NULL, SESSION_STREAM_ENDOCAL, 0, 0, 0, STREAMS_DEFAULT_MAX_GAP_MS};
 	optind = 1;
 	for (int c; (c = getopt_long(argc, argv, "h", longopts, NULL)) != -1;) {
 		switch (c) {
@@ -345,17 +372,65 @@ static int cmd_calibrate(int argc, char **argv)
 			if (parse_double("--frames", optarg, 1, EC_MAX_FRAMES, &frames) || frames != floor(frames))
 				return 2;
 			break;
+		case O_HAND: so.hand = optarg; break;
+		case O_EYE: so.eye = optarg; break;
+		case O_FORMAT:
+			if (!strcmp(optarg, "endocal"))
+				so.fmt = SESSION_STREAM_ENDOCAL;
+			else if (!strcmp(optarg, "ethz"))
+				so.fmt = SESSION_STREAM_ETHZ;
+			else
+				return cli_bad_value("calibrate", "--format", optarg, "not endocal or ethz");
+			stream_opt = 1;
+			break;
+		case O_EYEINV: so.eye_inverse = 1, stream_opt = 1; break;
+		case O_OFFSET:
+			if (parse_double("--offset-ms", optarg, -10000, 10000, &so.offset_ms))
+				return 2;
+			have_offset = 1, stream_opt = 1;
+			break;
+		case O_ESTIMATE: so.estimate = 1, stream_opt = 1; break;
+		case O_MAXGAP:
+			if (parse_double("--max-gap-ms", optarg, 0.001, 10000, &so.max_gap_ms))
+				return 2;
+			stream_opt = 1;
+			break;
 		case 'h': usage(stdout); return 0;
 		default: usage(stderr); return 2;
 		}
 	}
 	const char *src = optind < argc ? argv[optind] : NULL;
-	if ((!src) == (!viking) || optind + (src != NULL) != argc || (viking && frames == 0)) {
+	if (so.hand || so.eye || stream_opt) {
+		if (!so.hand || !so.eye || src || viking) {
+			fprintf(stderr, "endocal calibrate: --hand and --eye go together, without a session file or --viking\n");
+			return 2;
+		}
+		if (have_offset && so.estimate) {
+			fprintf(stderr, "endocal calibrate: --offset-ms and --estimate-offset exclude each other\n");
+			return 2;
+		}
+	} else if ((!src) == (!viking) || optind + (src != NULL) != argc || (viking && frames == 0)) {
 		usage(stderr);
 		return 2;
 	}
 	struct session_error serr;
 	char msg[640];
+	if (so.hand) {
+		if (truth) {
+			if (session_truth_read(truth, &o.X_truth, &serr) != EC_OK) {
+				fprintf(stderr, "endocal calibrate: %s\n", session_error_format(&serr, msg, sizeof msg));
+				return 1;
+			}
+			o.have_truth = 1;
+		}
+		struct calib_report r;
+		if (streams_calibrate(&so, &o, &r, &streams))
+			return 1;
+		have_streams = 1;
+		char both[1100];
+		snprintf(both, sizeof both, "%s + %s", so.hand, so.eye);
+		return json ? print_json(&r, &o, both) : (print_text(&r, &o, both), 0);
+	}
 	int rc = viking ? session_viking_load(viking, (uint32_t)frames, &session, &serr)
 			: session_csv_read(src, &session, &serr);
 	if (rc != EC_OK) {

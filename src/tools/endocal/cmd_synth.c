@@ -25,6 +25,7 @@
 #include "endocal/json.h"
 #include "endocal/session_io.h"
 #include "endocal/synth.h"
+#include "endocal/timeoffset.h"
 #include "endocal/version.h"
 
 static struct ec_session session;
@@ -45,6 +46,10 @@ static void usage(FILE *f)
 		"  --hand-noise-mm M       hand translation noise, sigma per axis (default %g)\n"
 		"  --outliers FRACTION     fraction of misdetected boards, 0..0.5 (default 0)\n"
 		"  --time-offset-ms T      hand poses sampled T ms later than eye poses, |T| <= 1000 (default 0)\n"
+		"  --hand-out H.csv        also write the session as two unsynchronized streams: the tracker's\n"
+		"  --eye-out E.csv         (at --hand-rate) and the camera's (at --rate), stamped CSV\n"
+		"                          t,x,y,z,qw,qx,qy,qz, offset --time-offset-ms (endocal calibrate --hand)\n"
+		"  --hand-rate HZ          tracker rate of --hand-out, (0, 1000] (default 60)\n"
 		"  --rate HZ               frame rate, (0, 1000] (default %g)\n",
 		EC_MAX_FRAMES, SYNTH_DEFAULT_EYE_NOISE_DEG, SYNTH_DEFAULT_EYE_NOISE_MM, SYNTH_DEFAULT_EYE_NOISE_DEPTH_MM,
 		SYNTH_DEFAULT_HAND_NOISE_DEG, SYNTH_DEFAULT_HAND_NOISE_MM, SYNTH_DEFAULT_RATE_HZ);
@@ -125,11 +130,49 @@ static int write_truth(const char *path, const struct synth_params *p)
 	return 0;
 }
 
+/* The same session as two unsynchronized stamped streams (synth_generate_streams):
+ * the tracker at hand_rate, the camera at p->rate_hz, offset p->time_offset_s. */
+static int write_streams(const struct synth_params *p, double hand_rate, const char *hand_out, const char *eye_out)
+{
+	uint32_t cap = (uint32_t)((p->n_frames / p->rate_hz + 2) * hand_rate) + 4, nh = 0;
+	struct sync_sample *h = malloc(cap * sizeof *h), *e = malloc(p->n_frames * sizeof *e);
+	struct session_stamped_pose *sp = malloc((cap > p->n_frames ? cap : p->n_frames) * sizeof *sp);
+	struct synth_truth tr;
+	int status = 1;
+	if (!h || !e || !sp) {
+		fprintf(stderr, "endocal synth: out of memory for the streams\n");
+	} else if (synth_generate_streams(p, hand_rate, 1.0, h, cap, &nh, e, &tr) != EC_OK) {
+		fprintf(stderr, "endocal synth: the stream generator refused the parameters\n");
+	} else {
+		struct session_error err;
+		char b[512];
+		for (uint32_t k = 0; k < nh; k++)
+			sp[k].t_s = (double)h[k].t_ns * 1e-9, sp[k].T = h[k].H;
+		int rc = session_stream_write(hand_out, sp, nh, &err);
+		if (rc == EC_OK) {
+			for (uint32_t k = 0; k < p->n_frames; k++)
+				sp[k].t_s = (double)e[k].t_ns * 1e-9, sp[k].T = e[k].H;
+			rc = session_stream_write(eye_out, sp, p->n_frames, &err);
+		}
+		if (rc != EC_OK)
+			fprintf(stderr, "endocal synth: %s\n", session_error_format(&err, b, sizeof b));
+		else {
+			printf("endocal synth: streams: %u tracker poses at %g Hz -> %s, %u camera poses at %g Hz -> %s "
+			       "(offset %g ms)\n",
+			       nh, hand_rate, hand_out, (unsigned)p->n_frames, p->rate_hz, eye_out, p->time_offset_s * 1e3);
+			status = 0;
+		}
+	}
+	free(h), free(e), free(sp);
+	return status;
+}
+
 static int cmd_synth(int argc, char **argv)
 {
 	struct synth_params p;
 	synth_params_default(&p);
-	const char *out = NULL, *truth_path = NULL;
+	const char *out = NULL, *truth_path = NULL, *hand_out = NULL, *eye_out = NULL;
+	double hand_rate = 60;
 	for (int k = 1; k < argc; k++) {
 		const char *opt = argv[k];
 		if (!strcmp(opt, "--help") || !strcmp(opt, "-h")) {
@@ -151,7 +194,8 @@ static int cmd_synth(int argc, char **argv)
 		name[nl] = 0;
 		static const char *const known[] = {"--frames", "--seed", "--out", "--truth", "--eye-noise-deg",
 						    "--eye-noise-mm", "--eye-noise-depth-mm", "--hand-noise-deg",
-						    "--hand-noise-mm", "--outliers", "--time-offset-ms", "--rate"};
+						    "--hand-noise-mm", "--outliers", "--time-offset-ms", "--rate",
+						    "--hand-out", "--eye-out", "--hand-rate"};
 		int found = 0;
 		for (unsigned q = 0; q < sizeof known / sizeof known[0]; q++)
 			found |= !strcmp(name, known[q]);
@@ -199,6 +243,13 @@ static int cmd_synth(int argc, char **argv)
 		} else if (!strcmp(name, "--time-offset-ms")) {
 			if (!(rc = cli_double("synth", name, val, -1000, 1000, &d)))
 				p.time_offset_s = d * 1e-3;
+		} else if (!strcmp(name, "--hand-out")) {
+			hand_out = val;
+		} else if (!strcmp(name, "--eye-out")) {
+			eye_out = val;
+		} else if (!strcmp(name, "--hand-rate")) {
+			if (!(rc = cli_double("synth", name, val, 0, 1000, &hand_rate)) && !(hand_rate > 0))
+				return bad(name, val, "the rate must be above 0 Hz");
 		} else if (!strcmp(name, "--rate")) {
 			if (!(rc = cli_double("synth", name, val, 0, 1000, &d))) {
 				if (!(d > 0))
@@ -233,6 +284,12 @@ static int cmd_synth(int argc, char **argv)
 		return 1;
 	}
 	if (write_truth(truth_path, &p))
+		return 1;
+	if ((hand_out != NULL) != (eye_out != NULL)) {
+		fprintf(stderr, "endocal synth: --hand-out and --eye-out go together\n");
+		return 2;
+	}
+	if (hand_out && write_streams(&p, hand_rate, hand_out, eye_out))
 		return 1;
 	printf("endocal synth: %u frames at %g Hz -> %s, truth -> %s (%u misdetected boards, seed %llu)\n",
 	       (unsigned)p.n_frames, p.rate_hz, out, truth_path, (unsigned)truth.n_outliers,
