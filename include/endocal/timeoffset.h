@@ -202,7 +202,7 @@ struct timeoffset_calib {
 	struct timeoffset_result joint;   /* estimated: the joint refinement */
 	uint32_t eye_unpaired;            /* eye samples left out of the pairs */
 	enum timeoffset_stage stage;      /* the step that failed, or DONE */
-	double coarse_ms, joint_ms;       /* CLOCK_MONOTONIC time of the coarse step and of the
+	double coarse_ms, joint_ms;       /* CPU time (the thread's) of the coarse step and of the
 					     joint refinement (the calibrations not included) */
 };
 

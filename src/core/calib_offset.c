@@ -11,11 +11,12 @@
 
 #define DEFAULT_MAX_GAP_NS 50000000LL
 
-/* CLOCK_MONOTONIC in ms: the only system call here (as in calib.c, for the timings) */
+/* CPU time of the calling thread in ms (CLOCK_THREAD_CPUTIME_ID: a shared machine or a
+ * busy daemon does not inflate it): the only system call here, for the timings */
 static double now_ms(void)
 {
 	struct timespec ts;
-	clock_gettime(CLOCK_MONOTONIC, &ts);
+	clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
 	return (double)ts.tv_sec * 1e3 + (double)ts.tv_nsec * 1e-6;
 }
 

@@ -176,7 +176,7 @@ void streams_print_text(const struct streams_info *info)
 	if (tc->estimated) {
 		printf("time offset (camera stamp - tracker stamp): %.3f ms, sd %.3f ms, estimated with X and G "
 		       "(coarse from angular speeds %.2f ms, sd %.2f, contrast %.1f; joint: %u frames, %u inliers, %u "
-		       "iterations%s); %.1f ms coarse + %.1f ms joint, %.1f ms with the calibrations\n",
+		       "iterations%s); CPU %.1f ms coarse + %.1f ms joint; %.1f ms (wall) with the calibrations\n",
 		       (double)tc->offset_ns * 1e-6, tc->offset_sd_ns * 1e-6, (double)tc->coarse.offset_ns * 1e-6,
 		       tc->coarse.sd_ns * 1e-6, tc->coarse.contrast, tc->joint.frames, tc->joint.inlier_frames,
 		       tc->joint.iterations, tc->joint.kept_start ? ", kept the start" : "", tc->coarse_ms, tc->joint_ms, info->ms);
@@ -220,8 +220,8 @@ void streams_print_json(struct json_writer *w, const struct streams_info *info)
 		json_kv_bool(w, "joint_kept_start", tc->joint.kept_start);
 		json_kv_number(w, "joint_predicted_rot_err_deg", tc->joint.rot_std_rad * DEG);
 		json_kv_number(w, "joint_predicted_trans_err_mm", tc->joint.trans_std_mm);
-		json_kv_number(w, "coarse_time_ms", tc->coarse_ms);
-		json_kv_number(w, "joint_time_ms", tc->joint_ms);
+		json_kv_number(w, "coarse_cpu_ms", tc->coarse_ms);
+		json_kv_number(w, "joint_cpu_ms", tc->joint_ms);
 		json_kv_number(w, "total_time_ms", info->ms);
 		json_end_object(w);
 	}
