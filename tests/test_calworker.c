@@ -3,7 +3,9 @@
  * returns X near the truth and saves it (and the pairs) in the state directory; a
  * second job is refused while one runs; a cancelled job is reported cancelled and not
  * saved; a degenerate session fails with its reason and saves nothing; the latency job
- * finds a known offset; the eventfd is readable exactly while a result waits.
+ * finds a known offset; a calibration with the time offset estimated from the raw logs
+ * finds it within 1 ms and saves it with X; the eventfd is readable exactly while a
+ * result waits.
  */
 #include "ec_test.h"
 
@@ -55,6 +57,7 @@ static struct calworker_request *calibrate_request(uint32_t n, uint64_t seed, in
 	snprintf(q->tool_id, sizeof q->tool_id, "scope");
 	snprintf(q->camera_id, sizeof q->camera_id, "cam0");
 	q->latency_ns = 1234;
+	q->estimate_offset = 0;
 	return q;
 }
 
@@ -269,6 +272,51 @@ static void test_latency_job(void **state)
 	assert_non_null(strstr(res.message, "latency estimation failed"));
 }
 
+static void test_calibrate_estimates_offset(void **state)
+{
+	(void)state;
+	struct calworker_request *q = calibrate_request(300, 9, 45);
+	struct synth_params p;
+	synth_params_default(&p);
+	p.n_frames = 300;
+	p.seed = 9;
+	p.time_offset_s = 0.033;
+	q->estimate_offset = 1;
+	q->sync = (struct sync_config){0, 50000000, 0.5, 50};
+	assert_int_equal(synth_generate_streams(&p, 60, 1, q->hand, CALWORKER_LOG_HAND, &q->n_hand, q->eye, &truth),
+			 EC_OK);
+	q->n_eye = p.n_frames;
+	assert_int_equal(calworker_submit(&w), EC_OK);
+	wait_result();
+	if (res.status != EC_OK)
+		fail_msg("%s", res.message);
+	print_message("%s\n", res.message);
+	assert_true(res.offset_estimated);
+	assert_true(llabs(res.record.latency_ns - 33000000) < 1000000);
+	assert_true(ec_pose_rot_diff_deg(res.record.X, truth.X_marker_from_camera) < ROT_TOL_DEG);
+	assert_non_null(strstr(res.message, "time offset estimated with X"));
+	struct calstore_record back;
+	struct calstore_error err;
+	assert_int_equal(calstore_load(dir, CALSTORE_CURRENT, &back, &err), EC_OK);
+	assert_int_equal(back.latency_ns, res.record.latency_ns);   /* handeye.json carries the offset used */
+	/* a constant angular speed: the reason comes back, nothing saved */
+	q = calibrate_request(300, 9, 46);
+	q->estimate_offset = 1;
+	q->sync = (struct sync_config){0, 50000000, 0.5, 50};
+	q->n_hand = 600;
+	q->n_eye = 280;
+	for (uint32_t j = 0; j < 600; j++)
+		q->hand[j] = (struct sync_sample){(int64_t)j * 16666667, 1,
+						  {ec_quat_from_rotvec(ec_v3(0, 0, 0.7 * j / 60.0)), ec_v3(1, 2, 3)}};
+	for (uint32_t k = 0; k < 280; k++)
+		q->eye[k] = (struct sync_sample){300000000 + (int64_t)k * 33333333, 1,
+						 {ec_quat_from_rotvec(ec_v3(0, 0, -0.7 * (0.3 + k / 30.0))), ec_v3(0, 0, 99)}};
+	assert_int_equal(calworker_submit(&w), EC_OK);
+	wait_result();
+	assert_int_equal(res.status, EC_ENUMERIC);
+	assert_non_null(strstr(res.message, "too smooth"));
+}
+
 static void test_arguments(void **state)
 {
 	(void)state;
@@ -293,6 +341,7 @@ int main(void)
 		cmocka_unit_test(test_stop_cancels_running_job),
 		cmocka_unit_test(test_degenerate_session_fails),
 		cmocka_unit_test(test_latency_job),
+		cmocka_unit_test(test_calibrate_estimates_offset),
 		cmocka_unit_test(test_arguments),
 	};
 	return cmocka_run_group_tests(tests, setup, teardown);

@@ -42,6 +42,7 @@
 #include "endocal/calstore.h"
 #include "endocal/motion.h"
 #include "endocal/sync.h"
+#include "endocal/timeoffset.h"
 
 #define CALWORKER_LOG_HAND 16384   /* raw tracker samples kept for latency: 4.5 min at 60 Hz */
 #define CALWORKER_LOG_EYE 8192     /* raw camera poses: 4.5 min at 30 Hz */
@@ -60,7 +61,10 @@ struct calworker_request {
 	char tool_id[CALSTORE_ID_LEN];
 	char camera_id[CALSTORE_ID_LEN];
 	int64_t latency_ns;                   /* latency the pairs were made with */
-	/* LATENCY */
+	int estimate_offset;                  /* 1: calibrate the raw logs below (hand, eye) with
+						 the time offset estimated with X (timeoffset.h)
+						 instead of the pairs; sync.max_gap_ns used */
+	/* LATENCY (and CALIBRATE with estimate_offset) */
 	struct sync_config sync;              /* interpolation limits for the hand stream */
 	struct sync_latency_opts lat_opt;
 	uint32_t n_hand, n_eye;
@@ -81,6 +85,9 @@ struct calworker_result {
 	char save_message[CALWORKER_MSG_LEN];
 	/* LATENCY, status EC_OK */
 	struct sync_latency latency;
+	/* CALIBRATE with estimate_offset: the estimate (offset_ns used for the pairs) */
+	int offset_estimated;
+	struct timeoffset_calib offset;
 };
 
 struct calworker {
@@ -96,6 +103,8 @@ struct calworker {
 	struct calworker_request req;
 	struct calworker_result res;
 	struct calib_work work;
+	struct timeoffset_work to_work;      /* the joint refinement's scratch */
+	struct ec_session to_pairs;          /* the pairs made at the estimated offset */
 };
 
 /* Starts the thread. Returns EC_OK, EC_EARG (NULL), EC_ESYS (eventfd or thread). */

@@ -19,7 +19,8 @@
  * Coarse estimate (timeoffset_coarse). The marker and the camera are one rigid body, so
  * their angular speeds |w| are equal at every instant whatever X is. The eye's angular
  * speed over a baseline of about baseline_ns (from an eye sample to the first one at
- * least baseline_ns later: the angle between the two poses over their time apart) is
+ * least baseline_ns later, at most max(baseline_ns + max_gap_ns, 4 baseline_ns) later: the
+ * angle between the two poses over their time apart) is
  * compared with the hand's over the same interval shifted by a candidate offset tau;
  * the cost is the mean squared difference. tau runs over [-max_ns, max_ns] on a grid of
  * 4 step_ns, then of step_ns within 8 step_ns of the best; the best of the fine grid is

@@ -92,7 +92,9 @@ int timeoffset_interpolate(const struct sync_sample *hand, uint32_t n, int64_t m
 /* ---- coarse: angular speeds ------------------------------------------------------ */
 
 /* The eye interval starting at k: the first valid sample at least base_ns later, within
- * base_ns + max_gap_ns; n_eye when none. */
+ * max(base_ns + max_gap_ns, EYE_MAX_BASE_FACTOR base_ns) (a camera that delivers few
+ * poses, e.g. a detector falling behind, still gives speeds); n_eye when none. */
+#define EYE_MAX_BASE_FACTOR 4
 static uint32_t eye_partner(const struct sync_sample *eye, uint32_t n_eye, uint32_t k, uint32_t j, int64_t base_ns,
 			    int64_t max_gap_ns)
 {
@@ -100,7 +102,9 @@ static uint32_t eye_partner(const struct sync_sample *eye, uint32_t n_eye, uint3
 		j = k + 1;
 	while (j < n_eye && eye[j].t_ns - eye[k].t_ns < base_ns)
 		j++;
-	if (j >= n_eye || !eye[j].valid || eye[j].t_ns - eye[k].t_ns > base_ns + max_gap_ns)
+	int64_t longest = base_ns + max_gap_ns > EYE_MAX_BASE_FACTOR * base_ns ? base_ns + max_gap_ns
+									    : EYE_MAX_BASE_FACTOR * base_ns;
+	if (j >= n_eye || !eye[j].valid || eye[j].t_ns - eye[k].t_ns > longest)
 		return n_eye;
 	return j;
 }

@@ -39,26 +39,59 @@ static void copy_str(char *dst, size_t cap, const char *src)
 	dst[n] = 0;
 }
 
+/* The calibration of the raw logs with the offset estimated (calworker.h). */
+static int calibrate_offset(struct calworker *w)
+{
+	const struct calworker_request *q = &w->req;
+	struct calworker_result *r = &w->res;
+	struct timeoffset_opts to = {0};
+	to.max_gap_ns = q->sync.max_gap_ns;
+	r->offset_estimated = 1;
+	int rc = timeoffset_calibrate(q->hand, q->n_hand, q->eye, q->n_eye, &to, 1, 0, &q->opt, &w->work, &w->to_work,
+				      &w->to_pairs, &r->report, &r->offset);
+	if (rc != EC_OK) {
+		if (r->offset.stage == TIMEOFFSET_ST_COARSE && rc == EC_ENUMERIC)
+			snprintf(r->message, sizeof r->message,
+				 "calibration with the time offset failed on %u tracker and %u camera samples: %s",
+				 q->n_hand, q->n_eye, timeoffset_reason_str(r->offset.coarse.reason));
+		else
+			snprintf(r->message, sizeof r->message,
+				 "calibration with the time offset failed on %u tracker and %u camera samples: %s",
+				 q->n_hand, q->n_eye, ec_strerror(rc));
+	}
+	return rc;
+}
+
 static void do_calibrate(struct calworker *w)
 {
 	const struct calworker_request *q = &w->req;
 	struct calworker_result *r = &w->res;
+	/* the worker's flag, so that calworker_cancel stops the run (calib.h) */
+	w->req.opt.cancel = &w->cancel_flag;
+	w->req.opt.he.cancel = &w->cancel_flag;
+	r->offset_estimated = 0;
+	if (q->estimate_offset) {
+		r->status = calibrate_offset(w);
+		if (r->status != EC_OK)
+			return;
+	}
+	const struct ec_session *pairs = q->estimate_offset ? &w->to_pairs : &q->session;
 	if (q->state_dir[0]) {
 		/* the pairs calibrated, for `endocal calibrate FILE` offline (support, audits);
 		 * a failure to write them does not stop the calibration */
 		char path[sizeof q->state_dir + 32];
 		struct session_error se;
 		snprintf(path, sizeof path, "%s/%s", q->state_dir, CALWORKER_SESSION_FILE);
-		session_csv_write(path, &q->session, &se);
+		session_csv_write(path, pairs, &se);
 	}
-	/* the worker's flag, so that calworker_cancel stops the run (calib.h) */
-	w->req.opt.cancel = &w->cancel_flag;
-	int rc = calib_run(&q->session, &q->opt, &w->work, &r->report);
-	r->status = rc;
-	if (rc != EC_OK) {
-		snprintf(r->message, sizeof r->message, "calibration failed on %u pairs: %s", q->session.n,
-			 ec_strerror(rc));
-		return;
+	if (!q->estimate_offset) {
+		int rc = calib_run(&q->session, &q->opt, &w->work, &r->report);
+		r->status = rc;
+		if (rc != EC_OK) {
+			snprintf(r->message, sizeof r->message, "calibration failed on %u pairs: %s", q->session.n,
+				 ec_strerror(rc));
+			return;
+		}
 	}
 	const struct calib_report *p = &r->report;
 	struct calstore_record *c = &r->record;
@@ -72,7 +105,7 @@ static void do_calibrate(struct calworker *w)
 	c->pairs_used = p->frames;
 	c->motions_total = p->build.kept;
 	c->motions_used = p->motions_used;
-	c->latency_ns = q->latency_ns;
+	c->latency_ns = q->estimate_offset ? r->offset.offset_ns : q->latency_ns;   /* the offset used */
 	c->quality.rot_rms_deg = p->he.rot_rms_rad * 180.0 / M_PI;
 	c->quality.trans_rms_mm = p->he.trans_rms_mm;
 	c->quality.cond = p->he.linear.cond;
@@ -91,8 +124,14 @@ static void do_calibrate(struct calworker *w)
 		c->have_G = 1;
 		c->G = p->spread.G_mean;
 	}
-	snprintf(r->message, sizeof r->message, "calibrated on %u pairs, %u motions in %.0f ms", p->frames,
-		 p->motions_used, p->total_ms);
+	if (q->estimate_offset)
+		snprintf(r->message, sizeof r->message,
+			 "calibrated on %u pairs, %u motions in %.0f ms, time offset estimated with X: %.2f ms (sd %.2f)",
+			 p->frames, p->motions_used, p->total_ms, (double)r->offset.offset_ns * 1e-6,
+			 r->offset.offset_sd_ns * 1e-6);
+	else
+		snprintf(r->message, sizeof r->message, "calibrated on %u pairs, %u motions in %.0f ms", p->frames,
+			 p->motions_used, p->total_ms);
 	/* past this point a cancel comes too late: the result is being saved */
 	pthread_mutex_lock(&w->mu);
 	int cancelled = w->cancelled;
@@ -120,6 +159,9 @@ static void do_latency(struct calworker *w)
 			 "latency %.2f ms from %u camera intervals (speed difference rms %.3f rad/s, contrast %.1f)",
 			 (double)r->latency.latency_ns * 1e-6, r->latency.n_used, r->latency.rms_rad_s,
 			 r->latency.contrast);
+	else if (rc == EC_ENUMERIC)
+		snprintf(r->message, sizeof r->message, "latency estimation failed on %u tracker and %u camera samples: %s",
+			 q->n_hand, q->n_eye, timeoffset_reason_str((enum timeoffset_reason)r->latency.reason));
 	else
 		snprintf(r->message, sizeof r->message,
 			 "latency estimation failed on %u tracker and %u camera samples: %s (move the endoscope with "

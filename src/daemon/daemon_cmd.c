@@ -14,7 +14,7 @@
 #include <string.h>
 
 /* the bus_command_flag bits cmd_calibrate acts on; others are refused (EC_EARG) */
-#define CALIBRATE_FLAGS_KNOWN 0
+#define CALIBRATE_FLAGS_KNOWN BUS_FLAG_ESTIMATE_OFFSET
 
 /* ---- publishing ---- */
 
@@ -179,6 +179,22 @@ static void cmd_calibrate(struct daemon *d, const struct bus_command *c)
 	bus_strcpy(q->tool_id, sizeof q->tool_id, d->tool_name[d->cfg.marker_tool]);
 	bus_strcpy(q->camera_id, sizeof q->camera_id, d->cfg.camera_id);
 	q->latency_ns = d->sync.cfg.latency_ns;
+	q->estimate_offset = (c->flags & BUS_FLAG_ESTIMATE_OFFSET) != 0;
+	if (q->estimate_offset) {
+		/* the raw logs, as for the latency: the offset is estimated with X */
+		if (d->n_eye < 30 || d->n_hand < 60) {
+			answer(d, c->request_id, c->verb, EC_ESTATE,
+			       "calibrate --estimate-offset: %u camera and %u tracker samples logged; collect a few seconds "
+			       "of motion first",
+			       d->n_eye, d->n_hand);
+			return;
+		}
+		q->sync = d->sync.cfg;
+		q->n_hand = d->n_hand;
+		q->n_eye = d->n_eye;
+		memcpy(q->hand, d->hand_log, d->n_hand * sizeof d->hand_log[0]);
+		memcpy(q->eye, d->eye_log, d->n_eye * sizeof d->eye_log[0]);
+	}
 	if (calworker_submit(&d->cal) != EC_OK) {
 		answer(d, c->request_id, c->verb, EC_ESTATE, "calibrate: the worker refused the job");
 		return;

@@ -2,7 +2,9 @@
  * endocal request VERB — the daemon's calibration commands over LCM (the offline
  * `endocal calibrate FILE` is another command):
  *   request calibrate [--selection vq|temporal|all] [--motions N] [--theta-t DEG]
- *           run the calibration on the collected pairs; waits for it (default 120 s)
+ *           [--estimate-offset]
+ *           run the calibration on the collected pairs; waits for it (default 120 s);
+ *           --estimate-offset: from the raw logs, the time offset estimated with X
  *   request result    the current calibration (loaded at start-up or computed)
  *   request cancel    discard the running calibration or latency estimation
  *   request latency [--apply]
@@ -26,6 +28,7 @@
 static void usage(FILE *f)
 {
 	fprintf(f, "usage: endocal request calibrate [--selection vq|temporal|all] [--motions N] [--theta-t DEG]\n"
+		   "                                 [--estimate-offset]\n"
 		   "       endocal request result|cancel\n"
 		   "       endocal request latency [--apply]\n"
 		   "       endocal request recheck\n"
@@ -66,6 +69,8 @@ int endocal_request_main(int argc, char **argv, const char *cmd, int verb)
 				fprintf(stderr, "endocal %s: --theta-t '%s': degrees in (0, 90)\n", cmd, argv[i]);
 				return 2;
 			}
+		} else if (verb == BUS_CMD_CALIBRATE && !strcmp(a, "--estimate-offset")) {
+			m.flags |= BUS_FLAG_ESTIMATE_OFFSET;
 		} else if (verb == BUS_CMD_ESTIMATE_LATENCY && !strcmp(a, "--apply")) {
 			m.apply_latency = 1;
 		} else {
