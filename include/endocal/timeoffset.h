@@ -19,11 +19,13 @@
  * Coarse estimate (timeoffset_coarse). The marker and the camera are one rigid body, so
  * their angular speeds |w| are equal at every instant whatever X is. The eye's angular
  * speed over a baseline of about baseline_ns (from an eye sample to the first one at
- * least baseline_ns later, at most max(baseline_ns + max_gap_ns, 4 baseline_ns) later: the
+ * least baseline_ns later, at most baseline_ns + max(max_gap_ns, twice the eye's median
+ * spacing) later: the
  * angle between the two poses over their time apart) is
  * compared with the hand's over the same interval shifted by a candidate offset tau;
  * the cost is the mean squared difference. tau runs over [-max_ns, max_ns] on a grid of
- * 4 step_ns, then of step_ns within 8 step_ns of the best; the best of the fine grid is
+ * 4 step_ns, then of step_ns within 8 step_ns of the best (at most
+ * TIMEOFFSET_MAX_INTERVALS intervals, evenly strided, are compared); the best of the fine grid is
  * refined to sub-step by a parabola through it and its two neighbours. Figures:
  *   contrast = median cost of the coarse grid / cost at the estimate (>= 1; how sharp
  *              the minimum is: 1 means the speeds do not say anything about tau);
@@ -82,6 +84,7 @@ struct sync_sample {
 #define TIMEOFFSET_DEFAULT_BASE_NS 100000000LL  /* speeds over 100 ms */
 #define TIMEOFFSET_MAX_CANDIDATES 4001          /* grid points, fine and coarse each */
 #define TIMEOFFSET_MIN_INTERVALS 20
+#define TIMEOFFSET_MAX_INTERVALS 4096          /* eye intervals compared (evenly strided) */
 #define TIMEOFFSET_MIN_SPEED_SD_RAD_S 0.02      /* ~1 deg/s */
 #define TIMEOFFSET_MIN_CONTRAST 1.5
 #define TIMEOFFSET_DEFAULT_RANGE_NS 50000000LL  /* joint refinement: +-50 ms from the start */

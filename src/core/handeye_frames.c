@@ -313,6 +313,15 @@ static double frame_normal(const struct fset *fs, const struct fpoint *x, const 
  * itself, or when the step is below 1e-10 rad and 1e-7 mm. Returns the iterations
  * made. */
 #define FRAME_LM_RTOL 1e-10
+
+/* A step below 1e-9 rad, 1e-6 mm and 1e-6 ms in every component. */
+static int step_negligible(const double d[13])
+{
+	for (int k = 0; k < 13; k++)
+		if (fabs(d[k]) > (k == 12 ? 1e-6 : k % 6 < 3 ? 1e-9 : 1e-6))
+			return 0;
+	return 1;
+}
 static uint32_t frame_lm(const struct fset *fs, struct ec_pose *X, struct ec_pose *G, const struct fnoise *nz,
 			 uint32_t max_iter, int fix)
 {
@@ -339,7 +348,11 @@ static uint32_t frame_lm(const struct fset *fs, struct ec_pose *X, struct ec_pos
 						hd += H[np * a + c] * d[c];
 					pred -= d[a] * (g[a] + 0.5 * hd);
 				}
-				if (!(pred > FRAME_LM_RTOL * F)) {
+				if (!(pred > FRAME_LM_RTOL * F) || (np == 13 && lambda > 1 && step_negligible(d))) {
+					/* offset mode: at a kink of the cost (every frame on a tracker
+					 * sample: locked clocks) the model keeps predicting a decrease
+					 * the steps never get; once lambda has shrunk them to nothing,
+					 * stop instead of trying up to lambda 1e12 */
 					improved = 2;
 					break;
 				}
@@ -349,7 +362,11 @@ static uint32_t frame_lm(const struct fset *fs, struct ec_pose *X, struct ec_pos
 				double tau_prev = fs->oc ? fs->oc->tau_ns : 0;
 				int moved = np == 13 && d[12] != 0;
 				double Fn = -1;
+				/* offset mode: the cost alone first (a trial at a kink is
+				 * often refused), the normal equations once accepted */
 				if (!moved || oc_set_tau(fs, tau_prev + d[12] * 1e6))
+					Fn = frame_normal(fs, &xn, nz, np == 13 ? NULL : Hn, gn, fix);
+				if (np == 13 && Fn >= 0 && Fn <= F)
 					Fn = frame_normal(fs, &xn, nz, Hn, gn, fix);
 				if (moved && !(Fn >= 0 && Fn <= F))
 					oc_set_tau(fs, tau_prev);   /* back to the accepted offset */

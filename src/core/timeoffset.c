@@ -7,6 +7,7 @@
 #include "endocal/timeoffset.h"
 #include "endocal/ec.h"
 
+#include <assert.h>
 #include <math.h>
 #include <stdlib.h>
 #include <string.h>
@@ -92,48 +93,86 @@ int timeoffset_interpolate(const struct sync_sample *hand, uint32_t n, int64_t m
 /* ---- coarse: angular speeds ------------------------------------------------------ */
 
 /* The eye interval starting at k: the first valid sample at least base_ns later, within
- * max(base_ns + max_gap_ns, EYE_MAX_BASE_FACTOR base_ns) (a camera that delivers few
- * poses, e.g. a detector falling behind, still gives speeds); n_eye when none. */
-#define EYE_MAX_BASE_FACTOR 4
+ * base_ns + max(max_gap_ns, 2 spacing), spacing the eye's median sample spacing (a
+ * camera that delivers few poses, e.g. a detector falling behind, still gives speeds);
+ * n_eye when none. */
 static uint32_t eye_partner(const struct sync_sample *eye, uint32_t n_eye, uint32_t k, uint32_t j, int64_t base_ns,
-			    int64_t max_gap_ns)
+			    int64_t slack_ns)
 {
 	if (j <= k)
 		j = k + 1;
 	while (j < n_eye && eye[j].t_ns - eye[k].t_ns < base_ns)
 		j++;
-	int64_t longest = base_ns + max_gap_ns > EYE_MAX_BASE_FACTOR * base_ns ? base_ns + max_gap_ns
-									    : EYE_MAX_BASE_FACTOR * base_ns;
-	if (j >= n_eye || !eye[j].valid || eye[j].t_ns - eye[k].t_ns > longest)
+	if (j >= n_eye || !eye[j].valid || eye[j].t_ns - eye[k].t_ns > base_ns + slack_ns)
 		return n_eye;
 	return j;
+}
+
+/* An eye interval: its ends and the eye's angular speed over it (rad/s). */
+struct eye_interval {
+	int64_t t0, t1;
+	double w;
+};
+
+/* The eye intervals (eye_partner from every valid sample), evenly strided down to at
+ * most TIMEOFFSET_MAX_INTERVALS; returns how many. They do not depend on the candidate
+ * offset, so they are measured once. */
+static uint32_t eye_intervals(const struct sync_sample *eye, uint32_t n_eye, int64_t base_ns, int64_t max_gap_ns,
+			      struct eye_interval *out)
+{
+	/* the median spacing of consecutive valid samples, over at most 1024 of them */
+	double sp[1024];
+	uint32_t n_sp = 0, st = n_eye / 1024 + 1;
+	for (uint32_t k = 1; k < n_eye && n_sp < 1024; k += st)
+		if (eye[k].valid && eye[k - 1].valid)
+			sp[n_sp++] = (double)(eye[k].t_ns - eye[k - 1].t_ns);
+	double spacing = n_sp ? median_inplace(sp, n_sp) : 0;
+	int64_t slack = 2 * (int64_t)spacing > max_gap_ns ? 2 * (int64_t)spacing : max_gap_ns;
+	uint32_t total = 0;
+	for (int pass = 0; pass < 2; pass++) {
+		double stride = pass && total > TIMEOFFSET_MAX_INTERVALS ? (double)total / TIMEOFFSET_MAX_INTERVALS : 1.0;
+		double next = 0;
+		uint32_t seen = 0, n = 0;
+		for (uint32_t k = 0, j = 0; k < n_eye; k++) {
+			if (!eye[k].valid)
+				continue;
+			uint32_t jj = eye_partner(eye, n_eye, k, j, base_ns, slack);
+			if (jj == n_eye)
+				continue;
+			j = jj;
+			if (!pass) {
+				total++;
+				continue;
+			}
+			if ((double)seen++ < next || n >= TIMEOFFSET_MAX_INTERVALS)
+				continue;
+			next += stride;
+			out[n].t0 = eye[k].t_ns;
+			out[n].t1 = eye[j].t_ns;
+			out[n].w = ec_quat_angle_between(eye[k].H.q, eye[j].H.q) / ((double)(eye[j].t_ns - eye[k].t_ns) * 1e-9);
+			n++;
+		}
+		if (pass)
+			return n;
+	}
+	return 0;
 }
 
 /* Mean squared difference of the eye's and the hand's angular speeds with the hand
  * shifted by tau (hand at t_eye - tau); INFINITY when fewer than the minimum overlap.
  * A baseline longer than a frame keeps the eye's pose noise from dominating the speed
  * (the angle between two noisy poses is biased upwards, most where the speed is low). */
-static double speed_cost(const struct sync_sample *hand, uint32_t n_hand, const struct sync_sample *eye,
-			 uint32_t n_eye, int64_t base_ns, int64_t max_gap_ns, int64_t tau, uint32_t *n_used)
+static double speed_cost(const struct sync_sample *hand, uint32_t n_hand, const struct eye_interval *iv,
+			 uint32_t n_iv, int64_t max_gap_ns, int64_t tau, uint32_t *n_used)
 {
 	double sum = 0;
-	uint32_t used = 0, j = 0;
-	for (uint32_t k = 0; k < n_eye; k++) {
-		if (!eye[k].valid)
-			continue;
-		uint32_t jj = eye_partner(eye, n_eye, k, j, base_ns, max_gap_ns);
-		if (jj == n_eye) {
-			if (j < k + 1)
-				j = k + 1;
-			continue;
-		}
-		j = jj;
-		double dt_s = (double)(eye[j].t_ns - eye[k].t_ns) * 1e-9;
+	uint32_t used = 0;
+	for (uint32_t k = 0; k < n_iv; k++) {
 		struct ec_pose h0, h1;
-		if (timeoffset_interpolate(hand, n_hand, max_gap_ns, eye[k].t_ns - tau, &h0, NULL, NULL) != EC_OK ||
-		    timeoffset_interpolate(hand, n_hand, max_gap_ns, eye[j].t_ns - tau, &h1, NULL, NULL) != EC_OK)
+		if (timeoffset_interpolate(hand, n_hand, max_gap_ns, iv[k].t0 - tau, &h0, NULL, NULL) != EC_OK ||
+		    timeoffset_interpolate(hand, n_hand, max_gap_ns, iv[k].t1 - tau, &h1, NULL, NULL) != EC_OK)
 			continue;
-		double d = (ec_quat_angle_between(eye[k].H.q, eye[j].H.q) - ec_quat_angle_between(h0.q, h1.q)) / dt_s;
+		double d = iv[k].w - ec_quat_angle_between(h0.q, h1.q) / ((double)(iv[k].t1 - iv[k].t0) * 1e-9);
 		sum += d * d;
 		used++;
 	}
@@ -167,21 +206,14 @@ int timeoffset_coarse(const struct sync_sample *hand, uint32_t n_hand, const str
 	if (!stream_ok(hand, n_hand) || !stream_ok(eye, n_eye))
 		return EC_EARG;
 
-	/* the signal: the eye's own angular speed over the same intervals */
+	/* the signal: the eye's own angular speed over its intervals */
+	static_assert(TIMEOFFSET_MAX_INTERVALS <= 4096, "eye intervals are on the stack");
+	struct eye_interval iv[TIMEOFFSET_MAX_INTERVALS];
+	uint32_t n_iv = eye_intervals(eye, n_eye, base, gap, iv);
 	double s1 = 0, s2 = 0;
-	uint32_t n_sp = 0;
-	for (uint32_t k = 0, j = 0; k < n_eye; k++) {
-		if (!eye[k].valid)
-			continue;
-		uint32_t jj = eye_partner(eye, n_eye, k, j, base, gap);
-		if (jj == n_eye)
-			continue;
-		j = jj;
-		double w = ec_quat_angle_between(eye[k].H.q, eye[j].H.q) / ((double)(eye[j].t_ns - eye[k].t_ns) * 1e-9);
-		s1 += w;
-		s2 += w * w;
-		n_sp++;
-	}
+	for (uint32_t k = 0; k < n_iv; k++)
+		s1 += iv[k].w, s2 += iv[k].w * iv[k].w;
+	uint32_t n_sp = n_iv;
 	if (n_sp < TIMEOFFSET_MIN_INTERVALS) {
 		out->reason = TIMEOFFSET_TOO_FEW;
 		return EC_ENUMERIC;
@@ -192,13 +224,15 @@ int timeoffset_coarse(const struct sync_sample *hand, uint32_t n_hand, const str
 		return EC_ENUMERIC;
 	}
 
-	/* coarse grid of 4 steps over the whole range, then the fine grid around its best */
+	/* coarse grid of 4 steps over the whole range (8 put the coarse best of a locked
+	 * 30/60 Hz test session in the wrong dip of the tracker-phase pattern: 39.5 ms for
+	 * 37), then the fine grid of +-8 steps around its best */
 	int64_t cstep = 4 * step;
 	int32_t half = (int32_t)(max_ns / cstep);
 	double cost[TIMEOFFSET_MAX_CANDIDATES], sorted[TIMEOFFSET_MAX_CANDIDATES];
 	uint32_t n_c = (uint32_t)(2 * half + 1), best = 0, n_finite = 0, used;
 	for (uint32_t c = 0; c < n_c; c++) {
-		cost[c] = speed_cost(hand, n_hand, eye, n_eye, base, gap, (int64_t)((int32_t)c - half) * cstep, &used);
+		cost[c] = speed_cost(hand, n_hand, iv, n_iv, gap, (int64_t)((int32_t)c - half) * cstep, &used);
 		if (isfinite(cost[c])) {
 			sorted[n_finite++] = cost[c];
 			if (!isfinite(cost[best]) || cost[c] < cost[best])
@@ -219,7 +253,7 @@ int timeoffset_coarse(const struct sync_sample *hand, uint32_t n_hand, const str
 	double fc[2 * FINE_HALF + 1];
 	uint32_t fb = FINE_HALF;
 	for (int f = 0; f <= 2 * FINE_HALF; f++) {
-		fc[f] = speed_cost(hand, n_hand, eye, n_eye, base, gap, centre + (int64_t)(f - FINE_HALF) * step, &used);
+		fc[f] = speed_cost(hand, n_hand, iv, n_iv, gap, centre + (int64_t)(f - FINE_HALF) * step, &used);
 		if (fc[f] < fc[fb])
 			fb = (uint32_t)f;
 	}
@@ -232,7 +266,7 @@ int timeoffset_coarse(const struct sync_sample *hand, uint32_t n_hand, const str
 	double frac = den > 0 ? 0.5 * (cm - cp) / den : 0;
 	frac = fmin(fmax(frac, -0.5), 0.5);
 	int64_t tau = centre + (int64_t)llround(((double)fb - FINE_HALF + frac) * (double)step);
-	double c_at = speed_cost(hand, n_hand, eye, n_eye, base, gap, tau, &used);
+	double c_at = speed_cost(hand, n_hand, iv, n_iv, gap, tau, &used);
 	double contrast = c_at > 0 ? median / c_at : INFINITY;
 	if (!isfinite(c_at) || contrast < TIMEOFFSET_MIN_CONTRAST) {
 		out->reason = isfinite(c_at) ? TIMEOFFSET_TOO_SMOOTH : TIMEOFFSET_TOO_FEW;

@@ -304,6 +304,9 @@ static int cmd_bench(int argc, char **argv)
 		}
 		out2(md, "\n");
 	}
+	if (md)   /* the time-offset targets (issue 11) are measured by tests/bench_timeoffset.sh */
+		fprintf(md, "## Time offset between tracker and camera\n\nSee [bench-timeoffset.md](bench-timeoffset.md) "
+			    "(tests/bench_timeoffset.sh, part of make bench).\n");
 	if (md && fclose(md)) {
 		fprintf(stderr, "endocal bench: %s: %s\n", md_path, strerror(errno));
 		return 1;
