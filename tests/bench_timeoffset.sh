@@ -41,12 +41,14 @@ for seed in 1 2 3; do
 		jq -r --argjson T $T --argjson seed $seed --slurpfile g "$tmp/g.json" '"| \($seed) | \($T) | \(.time_offset.coarse_ms*100|round/100) | \(.time_offset_ms*1000|round/1000) | \((.time_offset_ms-$T)*1000|round/1000) | \(.time_offset_sd_ms*1000|round/1000) | \(.rot_err_deg*10000|round/10000) / \(.trans_err_mm*1000|round/1000) | \($g[0].rot_err_deg*10000|round/10000) / \($g[0].trans_err_mm*1000|round/1000) | \((.time_offset.coarse_cpu_ms+.time_offset.joint_cpu_ms)*10|round/10) |"' "$tmp/o.json"
 		jq -r --argjson T $T '(.time_offset_ms-$T)|fabs' "$tmp/o.json" >>"$tmp/errs"
 		jq -r '.time_offset.coarse_cpu_ms+.time_offset.joint_cpu_ms' "$tmp/o.json" >>"$tmp/times"
+		jq -r --slurpfile g "$tmp/g.json" '"\(.rot_err_deg) \(.trans_err_mm) \($g[0].rot_err_deg) \($g[0].trans_err_mm)"' "$tmp/o.json" >>"$tmp/xerr"
 	done
 done
 echo
 echo "Largest |error|: $(sort -g "$tmp/errs" | tail -1 | xargs printf '%.3f') ms over $(wc -l <"$tmp/errs") sessions;"
 echo "time of the offline joint estimate (coarse + joint): median $(sort -g "$tmp/times" | awk '{a[NR]=$1} END {printf "%.1f", a[int((NR+1)/2)]}') ms,"
 echo "largest $(sort -g "$tmp/times" | tail -1 | xargs printf '%.1f') ms (target: under 50 ms)."
+awk '{ a += $1; b += $2; c += $3; d += $4 } END { printf "Mean X error: %.4f deg, %.3f mm with the offset estimated; %.4f deg, %.3f mm with the truth given.\n", a / NR, b / NR, c / NR, d / NR }' "$tmp/xerr"
 echo
 echo "## Too smooth: a constant angular speed"
 echo

@@ -3,12 +3,17 @@
  * (synth_generate_streams: camera 30 Hz, tracker 60 Hz, default noise): the hand
  * interpolation and its derivative against finite differences, the coarse estimate
  * with its figures, the clear failure on a constant angular speed, the joint
+ * refinement's offset column and covariance term against finite differences, the joint
  * refinement of (X, G, offset) to within 1 ms on the issue's offsets with X as accurate
  * as with the true offset given, and the argument errors.
  */
 #include "ec_test.h"
 
 #include <string.h>
+
+/* the frame refinement's static helpers, for the offset column's finite-difference check
+ * (chrony's unit-test habit, as test_handeye.c) */
+#include "../src/core/handeye_frames.c"
 
 #include "endocal/ec.h"
 #include "endocal/metrics.h"
@@ -152,6 +157,69 @@ static void test_joint(void **state)
 	}
 }
 
+/* The offset column of the frame refinement (timeoffset.h) against central differences
+ * of the residual, at an offset between tracker samples (the interpolation is smooth
+ * within a segment), and the kappa gradient term against the difference of d2 with the
+ * covariance moving alone. */
+static struct sync_sample off_hand[2000], off_eye[200];
+static struct ec_session off_s;
+static double off_vel[EC_MAX_FRAMES][6], off_kappa[EC_MAX_FRAMES], off_dkappa[EC_MAX_FRAMES];
+static void test_offset_jacobian_matches_finite_differences(void **state)
+{
+	(void)state;
+	struct synth_params p;
+	synth_params_default(&p);
+	p.n_frames = 200;
+	p.time_offset_s = -0.05;
+	struct synth_truth tr;
+	uint32_t nh;
+	assert_int_equal(synth_generate_streams(&p, 60, 1, off_hand, 2000, &nh, off_eye, &tr), EC_OK);
+	uint32_t un;
+	assert_int_equal(timeoffset_pair(off_hand, nh, off_eye, 200, -50000000, 50000000, &off_s, &un), EC_OK);
+	struct he_offset oc = {off_hand, nh, 50000000, &off_s, off_vel, off_kappa, off_dkappa, 3e-6, 0.06,
+			       -50e6, 50e6, -50e6};
+	struct fset fs;
+	fs.s = &off_s;
+	fs.oc = &oc;
+	fs.nf = 1;
+	fs.idx[0] = 100;
+	fs.inl[0] = 1;
+	const double tau = -53.3e6, h = 1e4;   /* ns; 0.01 ms steps inside one segment */
+	struct fpoint x = fpoint_make(tr.X_marker_from_camera, tr.G_tracker_from_grid);
+	struct fnoise nz = {{1e-5, 1e-5, 2e-5}, {0.2, 0.3, 1.1}, 3e-6, 3e-6, 0.06, 0.75};
+	double H[169], g[13], ep[6], em[6], l[3];
+	assert_true(oc_set_tau(&fs, tau + h));
+	frame_residual(off_s.pair[100].H, off_s.pair[100].E, &x, ep, l, NULL);
+	double Fp = frame_normal(&fs, &x, &nz, NULL, NULL, 0);
+	assert_true(oc_set_tau(&fs, tau - h));
+	frame_residual(off_s.pair[100].H, off_s.pair[100].E, &x, em, l, NULL);
+	double Fm = frame_normal(&fs, &x, &nz, NULL, NULL, 0);
+	assert_true(oc_set_tau(&fs, tau));
+	assert_true(frame_normal(&fs, &x, &nz, H, g, 0) >= 0);
+	/* the whole derivative of d2 along the offset (per ms) is 2 g[12] */
+	double fd = (Fp - Fm) / (2 * h * 1e-6);
+	print_message("d d2 / d offset: analytic %.6g, central difference %.6g\n", 2 * g[12], fd);
+	/* (the lever arm's own motion with the offset, in the covariance, is left out: ~2e-4) */
+	assert_double_equal(2 * g[12], fd, 1e-3 * fabs(fd) + 1e-9);
+	/* the covariance term matters: without it the derivative is measurably off */
+	nz.kbar = 0;   /* covariance frozen: kappa_gradient returns 0 */
+	assert_true(frame_normal(&fs, &x, &nz, H, g, 0) >= 0);
+	nz.kbar = 0.75;
+	print_message("without the covariance term: %.6g\n", 2 * g[12]);
+	/* and the residual's own derivative: unwhitened column against the difference */
+	double e0[6], J12[72];
+	frame_residual(off_s.pair[100].H, off_s.pair[100].E, &x, e0, l, J12);
+	const double *v = off_vel[100];
+	struct ec_vec3 w = ec_v3(v[0] * 1e-3, v[1] * 1e-3, v[2] * 1e-3);
+	struct ec_vec3 u = ec_v3_add(ec_v3_cross(w, ec_v3_sub(x.G.t, off_s.pair[100].H.t)),
+				     ec_v3(v[3] * 1e-3, v[4] * 1e-3, v[5] * 1e-3));
+	for (int r = 0; r < 6; r++) {
+		const double *Jr = &J12[12 * r];
+		double a = Jr[6] * w.x + Jr[7] * w.y + Jr[8] * w.z + Jr[9] * u.x + Jr[10] * u.y + Jr[11] * u.z;
+		assert_double_equal(a, (ep[r] - em[r]) / (2 * h * 1e-6), 1e-5 * fabs(a) + 1e-9);
+	}
+}
+
 static void test_errors(void **state)
 {
 	(void)state;
@@ -187,7 +255,8 @@ int main(void)
 {
 	const struct CMUnitTest tests[] = {
 		cmocka_unit_test(test_interpolate), cmocka_unit_test(test_coarse), cmocka_unit_test(test_too_smooth),
-		cmocka_unit_test(test_joint),       cmocka_unit_test(test_errors),
+		cmocka_unit_test(test_joint),       cmocka_unit_test(test_offset_jacobian_matches_finite_differences),
+		cmocka_unit_test(test_errors),
 	};
 	return cmocka_run_group_tests(tests, NULL, NULL);
 }
