@@ -4,7 +4,8 @@
  * the shim) -> robust refinement, on a 270-frame session with outliers; and a whole
  * calib_run (motions, gate, VQ selection, solve with the frame refinement, quality
  * measures, truth error) with the default options, the motion refinement and the
- * other CGA selections.
+ * other CGA selections; and a whole timeoffset_calibrate (coarse offset, pairing, joint
+ * refinement of X, G and the offset, the calibrations around it).
  *
  * Linked with -Wl,--wrap=malloc,--wrap=calloc,--wrap=realloc,--wrap=free (the
  * LDFLAGS_test_alloc line of the Makefile): every call from our objects, the library
@@ -18,6 +19,7 @@
 #include "endocal/ec.h"
 #include "endocal/handeye.h"
 #include "endocal/motion.h"
+#include "endocal/timeoffset.h"
 
 #include "handeye_synth.h"
 
@@ -149,12 +151,44 @@ static void test_calib_run_allocates_nothing(void **state)
 	run_calib_counted(&o, X);
 }
 
+static struct sync_sample hand[EC_MAX_FRAMES], eye[EC_MAX_FRAMES];
+static struct timeoffset_work TW;
+static struct ec_session P;
+
+static void test_timeoffset_calibrate_allocates_nothing(void **state)
+{
+	(void)state;
+	struct ec_pose X;
+	struct synth_cfg c = synth_default(270, 63);
+	synth_session(&c, &S, &X, NULL);
+	/* the session's poses as two streams, the camera stamped 20 ms late */
+	for (uint32_t i = 0; i < S.n; i++) {
+		hand[i] = (struct sync_sample){S.pair[i].t_ns, 1, S.pair[i].H};
+		eye[i] = (struct sync_sample){S.pair[i].t_ns + 20000000, 1, S.pair[i].E};
+	}
+	struct calib_options o;
+	calib_options_default(&o);
+	struct calib_report r;
+	struct timeoffset_calib tc;
+	n_alloc = n_free = 0;
+	armed = 1;
+	int rc = timeoffset_calibrate(hand, S.n, eye, S.n, NULL, 1, 0, &o, &W, &TW, &P, &r, &tc);
+	armed = 0;
+	if (rc != EC_OK)
+		fail_msg("timeoffset_calibrate: %d (stage %d, reason %d)", rc, (int)tc.stage, (int)tc.coarse.reason);
+	print_message("timeoffset_calibrate: offset %.2f ms; %lu allocations, %lu frees\n", (double)tc.offset_ns * 1e-6,
+		      n_alloc, n_free);
+	assert_int_equal(n_alloc, 0);
+	assert_int_equal(n_free, 0);
+}
+
 int main(void)
 {
 	const struct CMUnitTest tests[] = {
 		cmocka_unit_test(test_counting_works),
 		cmocka_unit_test(test_whole_calibration_allocates_nothing),
 		cmocka_unit_test(test_calib_run_allocates_nothing),
+		cmocka_unit_test(test_timeoffset_calibrate_allocates_nothing),
 	};
 	return cmocka_run_group_tests_name("alloc", tests, NULL, NULL);
 }
