@@ -4,8 +4,11 @@
 #   ndi_setup BUILD        sets BIN, WORK; kills the emulator on exit
 #   ndi_roms N             writes N ROM files rom0.rom.. of different sizes
 #   sim_start ARGS...      starts polaris-sim (pty link $WORK/pty, pid, stats, frame log)
+#   sim_start_tcp ARGS...  the same over TCP (--tcp 127.0.0.1:0); sets SIM_ADDR to the
+#                          address it listens on
 #   sim_stop               SIGTERM, waits (stats are final after it)
 #   track ARGS...          endocal track with the test timings; CSV to $WORK/track.csv
+#   track_tcp ARGS...      the same with --transport tcp --port $SIM_ADDR
 #   kv FILE KEY            value of KEY= in a key=value file
 #   expect_eq NAME A B / expect_ge NAME A B / expect_le NAME A B   assertions
 
@@ -23,7 +26,7 @@ ndi_setup() {
 	WORK=$(mktemp -d "${TMPDIR:-/tmp}/endocal-ndi.XXXXXX")
 	SIM_PID=
 	FAILS=0
-	trap 'sim_stop; rm -rf "$WORK"' EXIT
+	trap 'sim_stop; [ -n "${KEEP:-}" ] || rm -rf "$WORK"' EXIT
 }
 
 ndi_roms() {
@@ -46,6 +49,20 @@ sim_start() {
 	echo "polaris-sim did not start:"; cat "$WORK/sim.err"; exit 1
 }
 
+sim_start_tcp() {
+	rm -f "$WORK/sim.pid" "$WORK/sim.stats" "$WORK/sim.out"
+	$RT "$BIN/polaris-sim" --tcp 127.0.0.1:0 --pidfile "$WORK/sim.pid" --stats "$WORK/sim.stats" \
+		--frame-log "$WORK/frames.csv" "$@" >"$WORK/sim.out" 2>"$WORK/sim.err" &
+	SIM_PID=$!
+	local i
+	for i in $(seq 100); do
+		SIM_ADDR=$(sed -n 's/^tcp: //p' "$WORK/sim.out" 2>/dev/null)
+		[ -n "$SIM_ADDR" ] && [ -s "$WORK/sim.pid" ] && return 0
+		sleep 0.02
+	done
+	echo "polaris-sim --tcp did not start:"; cat "$WORK/sim.err"; exit 1
+}
+
 sim_stop() {
 	if [ -n "${SIM_PID:-}" ]; then
 		kill "$SIM_PID" 2>/dev/null
@@ -59,6 +76,11 @@ TRACK_TIMING="--reply-timeout-ms 100 --long-timeout-ms 500 --reset-timeout-ms 15
 
 track() {
 	timeout 60 $RT "$BIN/endocal" track --port "$WORK/pty" --transport tty --break-pidfile "$WORK/sim.pid" \
+		$TRACK_TIMING --counters "$WORK/track.cnt" "$@" >"$WORK/track.csv" 2>"$WORK/track.err"
+}
+
+track_tcp() {
+	timeout 60 $RT "$BIN/endocal" track --port "$SIM_ADDR" --transport tcp \
 		$TRACK_TIMING --counters "$WORK/track.cnt" "$@" >"$WORK/track.csv" 2>"$WORK/track.err"
 }
 

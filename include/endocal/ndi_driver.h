@@ -3,6 +3,8 @@
  * transport (serial.h) and the protocol module (ndi_proto.h), made for a poll() loop.
  *
  * Set-up, then tracking (docs/tracker.md explains each state):
+ *   CONNECT    network transport only (serial.h no_line): the non-blocking connect,
+ *              until it completes (then PROBE) or connect_timeout_ms passes (RECONNECT)
  *   PROBE      open at 9600 8N1, INIT
  *   BREAK      no answer to INIT: serial break held for break_ms
  *   WAIT_RESET break released; waiting for RESET (up to reset_ms), then INIT again
@@ -15,6 +17,10 @@
  *   TRACKING   BX:0801 (or TX:0801) requests, back to back, at least 0.27 period apart
  *   RECONNECT  port closed after a failure; reopened after a back-off (doubling from
  *              backoff_min_ms to backoff_max_ms), then PROBE again
+ * Over a link without a line (TCP: serial.h no_line) there is no rate and no break:
+ * COMM is skipped (VER follows INIT), and where a serial line would get a break (no
+ * answer to INIT, retries used up in set-up) the driver reconnects instead: BREAK is
+ * never entered (WAIT_RESET only after an unasked RESET). ndi_driver_baud is 0 there.
  * Pairing: the Combined API numbers no requests; replies come in request order, and a
  * request the device drops is never answered. A timed-out tracking request therefore
  * stays outstanding after its retry goes out, and each tracking reply is taken as the
@@ -111,6 +117,7 @@ enum ndi_driver_state {
 	NDI_STATE_START,
 	NDI_STATE_TRACKING,
 	NDI_STATE_RECONNECT,
+	NDI_STATE_CONNECT,    /* network transport: connect under way (connect_timeout_ms) */
 };
 
 struct ndi_driver_config {
@@ -132,6 +139,7 @@ struct ndi_driver_config {
 	                                         that ends a partial reply (truncated) or
 	                                         follows a rejected BX header */
 	int retries;                          /* [3] re-sends of one command (0 means 3) */
+	int connect_timeout_ms;               /* [3000] network transport: connect completes */
 	int backoff_min_ms;                   /* [250] */
 	int backoff_max_ms;                   /* [4000] */
 	int64_t frame_period_ns;              /* [16666667] device frame period (60 Hz) */
@@ -197,6 +205,10 @@ struct ndi_driver_counters {
 	uint64_t requests_written_off; /* timed-out tracking requests never answered (the
 	                              device dropped them): given up after a reply timeout
 	                              of silence following a late reply */
+	uint64_t frames_lost_down; /* frame periods without a frame between the last frame of one
+	                              tracking session and the first of the next (link down,
+	                              device restarting, set-up), from t_frame_ns, +-1; the
+	                              frame numbers cannot tell, a restarted device counts anew */
 	uint64_t bytes_in;
 	uint64_t bytes_out;
 };
@@ -239,6 +251,7 @@ struct ndi_driver {
 	int have_frame;
 	uint32_t last_frame;
 	uint64_t frame_index;
+	int64_t last_t_frame_ns;       /* t_frame_ns of the last frame queued, 0 none yet */
 	int map_valid;
 	double map_lo_ns;              /* lower bound of the device frame phase (map_update) */
 	int64_t map_last_ns;
@@ -313,7 +326,8 @@ const char *ndi_driver_state_name(enum ndi_driver_state s);
 const struct ndi_driver_counters *ndi_driver_counters(const struct ndi_driver *d);
 /* Freeze Tag of the firmware ("" until VER has answered). */
 const char *ndi_driver_firmware(const struct ndi_driver *d);
-/* Rate in use on the host side (9600 during set-up, the target once switched). */
+/* Rate in use on the host side (9600 during set-up, the target once switched); 0 when
+ * no port is open or the link has no line (tcp). */
 long ndi_driver_baud(const struct ndi_driver *d);
 /* NDI_TRACK_BX or NDI_TRACK_TX once tracking; NDI_TRACK_AUTO before. */
 enum ndi_track_mode ndi_driver_track_mode(const struct ndi_driver *d);

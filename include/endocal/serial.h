@@ -9,6 +9,14 @@
  *                   emulator: libserialport 0.1.1 cannot open a pty). A pty carries no
  *                   break, so this transport sends SIGUSR1 to `break_pid` (when > 0) on
  *                   a break start: the emulator's documented side channel.
+ *   serial_tcp_ops  the same Combined API over TCP (Polaris Vega, Lyra: Ethernet
+ *                   devices, port 8765 by default); path "HOST[:PORT]" ("[v6addr]:PORT"
+ *                   for IPv6). A byte stream without a line: no rate, no break
+ *                   (`no_line`), so the driver skips COMM and never breaks; the connect
+ *                   is non-blocking (open returns EC_EAGAIN, finish_open completes it);
+ *                   TCP_NODELAY, keepalive (a dead peer is found in about 5 s) and
+ *                   TCP_USER_TIMEOUT (5 s) are set. A host name is resolved in open with
+ *                   getaddrinfo, which can block on DNS: give a numeric address on a cart.
  * A test may supply its own struct serial_ops.
  *
  * Every port is 8 data bits, no parity, 1 stop bit, no flow control, non-blocking.
@@ -27,7 +35,7 @@
 struct serial_port;
 
 struct serial_ops {
-	const char *name; /* "serialport", "tty" */
+	const char *name; /* "serialport", "tty", "tcp" */
 	/* Opens path at baud, 8N1, non-blocking; input and output queues flushed.
 	 * EC_OK, EC_EARG, EC_ENOTFOUND, EC_ESYS. */
 	int (*open)(struct serial_port *s, const char *path, long baud);
@@ -43,6 +51,14 @@ struct serial_ops {
 	int (*flush_input)(struct serial_port *s);
 	/* Closes; harmless on a closed port. */
 	void (*close)(struct serial_port *s);
+	/* Optional (NULL: open completes at once). When open returned EC_EAGAIN (a connect
+	 * under way; fd valid, poll it for POLLOUT), finishes it: EC_OK connected, EC_EAGAIN
+	 * not yet, EC_ENOTFOUND (refused, unreachable, reset) or EC_ESYS; on failure the
+	 * port is closed. */
+	int (*finish_open)(struct serial_port *s);
+	/* 1: a byte stream without a serial line (tcp): set_baud only records the rate,
+	 * set_break(1) is EC_EARG. 0: a serial line. */
+	int no_line;
 };
 
 struct serial_port {
@@ -57,8 +73,17 @@ struct serial_port {
 
 extern const struct serial_ops serial_sp_ops;
 extern const struct serial_ops serial_tty_ops;
+extern const struct serial_ops serial_tcp_ops;
 
-/* "serialport" -> &serial_sp_ops, "tty" -> &serial_tty_ops, else NULL. */
+#define SERIAL_TCP_DEFAULT_PORT 8765
+
+/* Splits "HOST[:PORT]" / "[v6]:PORT" into host (NUL-terminated, brackets removed) and
+ * port (SERIAL_TCP_DEFAULT_PORT when none). EC_OK, or EC_EARG (NULL, empty host, host
+ * longer than hostcap - 1, port not 1..65535) with *port untouched. */
+int serial_tcp_parse_address(const char *addr, char *host, size_t hostcap, unsigned *port);
+
+/* "serialport" -> &serial_sp_ops, "tty" -> &serial_tty_ops, "tcp" -> &serial_tcp_ops,
+ * else NULL. */
 const struct serial_ops *serial_ops_by_name(const char *name);
 
 /* 1 when a termios B-constant exists for baud (9600 ... 921600, 230400 included);

@@ -50,16 +50,16 @@ struct key {
 
 static const char *const camera_sources[] = {"v4l2", "synthetic", "replay", NULL};
 static const char *const tracker_modes[] = {"auto", "bx", "tx", NULL};
-static const char *const transports[] = {"serialport", "tty", NULL};
+static const char *const transports[] = {"serialport", "tty", "tcp", NULL};
 static const char *const selections[] = {"vq", "temporal", "all", NULL};
 
 #define F(field) offsetof(struct config, field), sizeof(((struct config *)0)->field)
 
 static const struct key keys[] = {
-	{"serial.port", K_STR, F(serial_port), 0, 0, NULL, 0, "serial device of the Polaris"},
+	{"serial.port", K_STR, F(serial_port), 0, 0, NULL, 0, "serial device of the Polaris; with serial.transport = tcp HOST[:PORT] (port 8765 by default)"},
 	{"serial.baud", K_BAUD, F(serial_baud), 0, 0, NULL, 0, "rate after COMM: 9600 ... 1228739"},
 	{"serial.transport", K_STR, F(serial_transport), 0, 0, transports, 0,
-	 "serialport (libserialport) or tty (termios: pseudo-terminals, the emulator)"},
+	 "serialport (libserialport), tty (termios: pseudo-terminals, the emulator) or tcp (Polaris Vega/Lyra over Ethernet)"},
 	{"serial.break_pidfile", K_STR, F(serial_break_pidfile), 0, 0, NULL, 0,
 	 "tty transport only: pid file of the emulator, signalled SIGUSR1 as the serial break"},
 	{"tracker.mode", K_CHOICE, F(tracker_mode), 0, 0, tracker_modes, 0, "auto, bx or tx replies"},

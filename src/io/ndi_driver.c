@@ -74,6 +74,7 @@ const char *ndi_driver_state_name(enum ndi_driver_state s)
 	case NDI_STATE_START: return "START";
 	case NDI_STATE_TRACKING: return "TRACKING";
 	case NDI_STATE_RECONNECT: return "RECONNECT";
+	case NDI_STATE_CONNECT: return "CONNECT";
 	}
 	return "?";
 }
@@ -146,12 +147,13 @@ int ndi_driver_init(struct ndi_driver *d, const struct ndi_driver_config *cfg)
 	DEF(d->cfg.break_ms, 300);
 	DEF(d->cfg.comm_switch_ms, 150);
 	DEF(d->cfg.retries, 3);
+	DEF(d->cfg.connect_timeout_ms, 3000);
 	DEF(d->cfg.backoff_min_ms, 250);
 	DEF(d->cfg.backoff_max_ms, 4000);
 	DEF(d->cfg.frame_period_ns, 16666667);
 	if (d->cfg.reply_timeout_ms < 0 || d->cfg.long_timeout_ms < 0 || d->cfg.reset_timeout_ms < 0 ||
 	    d->cfg.break_ms < 0 || d->cfg.comm_switch_ms < 0 || d->cfg.quiet_ms < 0 || d->cfg.retries < 0 ||
-	    d->cfg.backoff_min_ms < 0 || d->cfg.backoff_max_ms < d->cfg.backoff_min_ms ||
+	    d->cfg.backoff_min_ms < 0 || d->cfg.connect_timeout_ms < 0 || d->cfg.backoff_max_ms < d->cfg.backoff_min_ms ||
 	    d->cfg.frame_period_ns <= 0) {
 		ndi_drv_set_error(d, EC_EARG, "tracker: negative or inconsistent timing in the configuration");
 		return EC_EARG;
@@ -231,6 +233,8 @@ short ndi_driver_events(const struct ndi_driver *d)
 {
 	if (!d || d->port.fd < 0)
 		return 0;
+	if (d->state == NDI_STATE_CONNECT)
+		return POLLOUT; /* writable once connected (errors come as POLLERR/POLLHUP) */
 	return (short)(POLLIN | (d->cmd_sent < d->cmd_len ? POLLOUT : 0));
 }
 
@@ -289,6 +293,13 @@ int ndi_driver_process(struct ndi_driver *d, short revents, int64_t now_ns)
 	if (d->state == NDI_STATE_CLOSED)
 		return d->step < 0 ? EC_ESTATE : 0;
 	int frames = 0;
+	if (d->state == NDI_STATE_CONNECT && ndi_drv_port_open(d) && (revents & (POLLOUT | POLLERR | POLLHUP)))
+		ndi_drv_connect_event(d, now_ns, 0);
+	if (d->state == NDI_STATE_CONNECT) {
+		if (now_ns >= d->deadline_ns)
+			ndi_drv_connect_event(d, now_ns, 1);
+		return 0;
+	}
 	if (ndi_drv_port_open(d) && (revents & POLLIN)) {
 		uint8_t buf[READ_CHUNK];
 		size_t total = 0;
@@ -349,7 +360,7 @@ const char *ndi_driver_firmware(const struct ndi_driver *d)
 
 long ndi_driver_baud(const struct ndi_driver *d)
 {
-	return d && d->port.fd >= 0 ? d->port.baud : 0;
+	return d && d->port.fd >= 0 && !d->port.ops->no_line ? d->port.baud : 0;
 }
 
 enum ndi_track_mode ndi_driver_track_mode(const struct ndi_driver *d)

@@ -43,6 +43,9 @@ void ndi_drv_set_host_baud(struct ndi_driver *d, long baud, int64_t now);
 void ndi_drv_go_break(struct ndi_driver *d, int64_t now, const char *why);
 int ndi_drv_end_break(struct ndi_driver *d, int64_t now);
 void ndi_drv_begin_probe(struct ndi_driver *d, int64_t now);
+/* CONNECT: the fd became writable or failed (timed_out 0), or connect_timeout_ms passed
+ * (timed_out 1): PROBE once connected, else RECONNECT after the back-off. */
+void ndi_drv_connect_event(struct ndi_driver *d, int64_t now, int timed_out);
 int64_t ndi_drv_quiet_ns(const struct ndi_driver *d);
 int64_t ndi_drv_quiet_deadline_ns(const struct ndi_driver *d);
 void ndi_drv_start_quiet(struct ndi_driver *d, int64_t now);

@@ -6,6 +6,7 @@
  * broken reply must not be taken for the next one). One command is outstanding at a
  * time: the Combined API is request/reply.
  */
+#include <errno.h>
 #include <stdio.h>
 #include <string.h>
 
@@ -102,7 +103,8 @@ void ndi_drv_resend(struct ndi_driver *d, int64_t now)
 void ndi_drv_close_port(struct ndi_driver *d)
 {
 	if (ndi_drv_port_open(d)) {
-		d->port.ops->set_break(&d->port, 0);
+		if (!d->port.ops->no_line)
+			d->port.ops->set_break(&d->port, 0);
 		d->port.ops->close(&d->port);
 	}
 	d->cmd_len = d->cmd_sent = 0;
@@ -131,7 +133,7 @@ void ndi_drv_go_reconnect(struct ndi_driver *d, int64_t now, int status, const c
 
 void ndi_drv_set_host_baud(struct ndi_driver *d, long baud, int64_t now)
 {
-	if (d->port.baud == baud)
+	if (d->port.baud == baud || d->port.ops->no_line)
 		return;
 	int rc = d->port.ops->set_baud(&d->port, baud);
 	if (rc != EC_OK) {
@@ -142,6 +144,14 @@ void ndi_drv_set_host_baud(struct ndi_driver *d, long baud, int64_t now)
 
 void ndi_drv_go_break(struct ndi_driver *d, int64_t now, const char *why)
 {
+	if (d->port.ops->no_line) {
+		/* no line, no break: a device that does not answer over the network gets a new
+		 * connection (a Vega starts a fresh session for each) */
+		char msg[NDI_DRIVER_LOG_MAX];
+		snprintf(msg, sizeof msg, "%s (network link: no break, new connection)", why);
+		ndi_drv_go_reconnect(d, now, EC_ETIMEOUT, msg);
+		return;
+	}
 	if (d->break_tries > d->cfg.retries) {
 		ndi_drv_go_reconnect(d, now, EC_ETIMEOUT, "tracker: no RESET after repeated breaks");
 		return;
@@ -184,20 +194,58 @@ int ndi_drv_end_break(struct ndi_driver *d, int64_t now)
 	return EC_OK;
 }
 
-void ndi_drv_begin_probe(struct ndi_driver *d, int64_t now)
+/* The port could not be opened (or connected): counted, said, reopened after the back-off. */
+static void open_failed(struct ndi_driver *d, int64_t now, int rc, const char *what)
 {
-	int rc = d->port.ops->open(&d->port, d->port_path, 9600);
-	if (rc != EC_OK) {
-		d->count.open_failures++;
-		ndi_drv_set_error(d, rc, "tracker port '%s': %s (%s); retrying in %lld ms", d->port_path, ec_strerror(rc),
-			  strerror(d->port.last_errno), (long long)(d->backoff_ns / MS));
-		wait_reopen(d, now);
-		return;
-	}
+	d->count.open_failures++;
+	ndi_drv_set_error(d, rc, "tracker port '%s': %s (%s); retrying in %lld ms", d->port_path, what,
+			  d->port.last_errno ? strerror(d->port.last_errno) : ec_strerror(rc),
+			  (long long)(d->backoff_ns / MS));
+	wait_reopen(d, now);
+}
+
+static void start_probe(struct ndi_driver *d, int64_t now)
+{
 	ndi_proto_flush(&d->parser);
 	d->break_tries = 0;
 	ndi_drv_set_state(d, NDI_STATE_PROBE);
 	ndi_drv_send_cmd(d, "INIT:", NDI_REPLY_OKAY, 1, now);
+}
+
+void ndi_drv_begin_probe(struct ndi_driver *d, int64_t now)
+{
+	d->port.last_errno = 0;
+	int rc = d->port.ops->open(&d->port, d->port_path, 9600);
+	if (rc == EC_EAGAIN && d->port.ops->finish_open) {
+		/* a network connect under way: CONNECT until it completes or times out */
+		ndi_drv_set_state(d, NDI_STATE_CONNECT);
+		d->deadline_ns = now + (int64_t)d->cfg.connect_timeout_ms * MS;
+		return;
+	}
+	if (rc != EC_OK) {
+		open_failed(d, now, rc, ec_strerror(rc));
+		return;
+	}
+	start_probe(d, now);
+}
+
+void ndi_drv_connect_event(struct ndi_driver *d, int64_t now, int timed_out)
+{
+	if (timed_out) {
+		d->port.last_errno = ETIMEDOUT;
+		d->port.ops->close(&d->port);
+		open_failed(d, now, EC_ETIMEOUT, "connect timed out");
+		return;
+	}
+	int rc = d->port.ops->finish_open(&d->port);
+	if (rc == EC_EAGAIN)
+		return;
+	if (rc != EC_OK) {
+		open_failed(d, now, rc, "connect failed");
+		return;
+	}
+	ndi_drv_log(d, "connected to %s", d->port_path);
+	start_probe(d, now);
 }
 
 /* ---- replies in set-up ------------------------------------------------------------ */

@@ -31,7 +31,8 @@ static void enter_ver(struct ndi_driver *d, int64_t now)
 static void enter_comm(struct ndi_driver *d, int64_t now)
 {
 	ndi_drv_set_state(d, NDI_STATE_COMM);
-	if (d->baud_target == 9600) {
+	if (d->baud_target == 9600 || d->port.ops->no_line) {
+		/* no line rate to change (at 9600 already, or a network link) */
 		enter_ver(d, now);
 		return;
 	}

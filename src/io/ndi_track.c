@@ -20,6 +20,7 @@
  * reach the pose time; t_frame <= t_arrival.
  */
 #include <math.h>
+#include <stdio.h>
 #include <string.h>
 
 #include "endocal/ec.h"
@@ -57,8 +58,13 @@ void ndi_drv_enter_tracking(struct ndi_driver *d, int64_t now)
 	d->break_tries = 0;
 	d->count.setups++;
 	d->backoff_ns = (int64_t)d->cfg.backoff_min_ms * MS;
-	ndi_drv_log(d, "tracking with %s at %ld baud, %u tool(s), firmware '%s'",
-	      d->mode_active == NDI_TRACK_TX ? "TX" : "BX", d->port.baud, (unsigned)d->cfg.n_roms, d->firmware);
+	char link[32];
+	if (d->port.ops->no_line)
+		snprintf(link, sizeof link, "over %s", d->port.ops->name);
+	else
+		snprintf(link, sizeof link, "at %ld baud", d->port.baud);
+	ndi_drv_log(d, "tracking with %s %s, %u tool(s), firmware '%s'", d->mode_active == NDI_TRACK_TX ? "TX" : "BX",
+		    link, (unsigned)d->cfg.n_roms, d->firmware);
 	d->next_ask_ns = now;
 	d->deadline_ns = now;
 }
@@ -240,6 +246,7 @@ int ndi_drv_on_tracking_reply(struct ndi_driver *d, const struct ndi_reply *r, i
 	} else if (!have_fn && d->have_frame) {
 		d->frame_index++;
 	}
+	int first_of_session = !d->have_frame;
 	d->have_frame = 1;
 	d->last_frame = fn;
 
@@ -259,6 +266,13 @@ int ndi_drv_on_tracking_reply(struct ndi_driver *d, const struct ndi_reply *r, i
 	f.t_frame_ns = (int64_t)tf;
 	if (f.t_frame_ns > now)
 		f.t_frame_ns = now;
+	if (first_of_session && d->last_t_frame_ns > 0 && f.t_frame_ns > d->last_t_frame_ns) {
+		/* a new session (reconnect, restart): the periods since the last frame had none */
+		int64_t gap = (f.t_frame_ns - d->last_t_frame_ns + P / 2) / P - 1;
+		if (gap > 0)
+			d->count.frames_lost_down += (uint64_t)gap;
+	}
+	d->last_t_frame_ns = f.t_frame_ns;
 	f.system_status = r->system_status;
 	f.binary = r->kind == NDI_REPLY_BX;
 	f.n_tools = r->n_handles;

@@ -60,6 +60,8 @@ const struct serial_ops *serial_ops_by_name(const char *name)
 		return &serial_sp_ops;
 	if (!strcmp(name, "tty"))
 		return &serial_tty_ops;
+	if (!strcmp(name, "tcp"))
+		return &serial_tcp_ops;
 	return NULL;
 }
 

@@ -38,11 +38,13 @@ static void log_stderr(void *ctx, const char *msg)
 static void track_usage(FILE *f)
 {
 	fprintf(f,
-		"usage: endocal track --port PATH [--transport serialport|tty] [--baud N] [--rom FILE]...\n"
-		"                     [--tx|--bx] [--frames N] [--duration S]\n"
+		"usage: endocal track --port PATH|HOST[:PORT] [--transport serialport|tty|tcp] [--baud N]\n"
+		"                     [--rom FILE]... [--tx|--bx] [--frames N] [--duration S]\n"
+		"  --transport tcp: --port HOST[:PORT] (Polaris Vega/Lyra, port 8765 by default)\n"
 		"  --break-pid PID | --break-pidfile FILE   tty transport: SIGUSR1 as the break (polaris-sim)\n"
 		"  --reply-timeout-ms MS  --long-timeout-ms MS  --reset-timeout-ms MS  --break-ms MS\n"
-		"  --backoff-ms MIN[:MAX]  --retries N  --counters FILE  --timing  --quiet\n"
+		"  --connect-timeout-ms MS  --backoff-ms MIN[:MAX]  --retries N  --counters FILE  --timing\n"
+		"  --quiet\n"
 		"prints frame,t_mono_s,tool,status,qw,qx,qy,qz,x,y,z,rms (mm); --timing appends\n"
 		"t_arrival_s,t_pop_ns (when the reply's last byte was read, when the frame was popped)\n");
 }
@@ -64,7 +66,7 @@ static void print_counters(FILE *f, const struct ndi_driver_counters *c, const c
 	C(frames); C(frames_lost); C(frames_lost_stalled); C(frames_repeated); C(frames_overrun); C(crc_errors); C(format_errors);
 	C(garbage_bytes); C(device_errors); C(timeouts); C(truncated); C(retries); C(breaks); C(resets); C(reconnects);
 	C(port_lost); C(open_failures); C(setups); C(too_much_ir); C(tools_missing); C(bytes_in);
-	C(bytes_out); C(late_replies); C(requests_written_off);
+	C(bytes_out); C(late_replies); C(requests_written_off); C(frames_lost_down);
 #undef C
 	fputs(end, f);
 }
@@ -92,7 +94,7 @@ static int cmd_track(int argc, char **argv)
 	const char *counters_path = NULL, *pidfile = NULL;
 	int quiet = 0, timing = 0;
 	enum { O_PORT = 256, O_TRANSPORT, O_BAUD, O_ROM, O_TX, O_BX, O_FRAMES, O_DUR, O_BPID, O_BPIDF, O_RTO,
-	       O_LTO, O_RSTO, O_BRK, O_BACK, O_RETR, O_CNT, O_TIMING, O_QUIET, O_HELP };
+	       O_LTO, O_RSTO, O_BRK, O_BACK, O_RETR, O_CNT, O_TIMING, O_QUIET, O_CTO, O_HELP };
 	static const struct option opts[] = {
 		{"port", 1, 0, O_PORT},        {"transport", 1, 0, O_TRANSPORT}, {"baud", 1, 0, O_BAUD},
 		{"rom", 1, 0, O_ROM},          {"tx", 0, 0, O_TX},               {"bx", 0, 0, O_BX},
@@ -100,7 +102,8 @@ static int cmd_track(int argc, char **argv)
 		{"break-pidfile", 1, 0, O_BPIDF}, {"reply-timeout-ms", 1, 0, O_RTO}, {"long-timeout-ms", 1, 0, O_LTO},
 		{"reset-timeout-ms", 1, 0, O_RSTO}, {"break-ms", 1, 0, O_BRK},  {"backoff-ms", 1, 0, O_BACK},
 		{"retries", 1, 0, O_RETR},     {"counters", 1, 0, O_CNT},        {"timing", 0, 0, O_TIMING},
-		{"quiet", 0, 0, O_QUIET},      {"help", 0, 0, O_HELP},           {0, 0, 0, 0},
+		{"quiet", 0, 0, O_QUIET},      {"help", 0, 0, O_HELP},           {"connect-timeout-ms", 1, 0, O_CTO},
+		{0, 0, 0, 0},
 	};
 	optind = 1;
 	int c;
@@ -129,6 +132,7 @@ static int cmd_track(int argc, char **argv)
 		case O_RTO: bad = parse_long(optarg, 1, 600000, &v); cfg.reply_timeout_ms = (int)v; break;
 		case O_LTO: bad = parse_long(optarg, 1, 600000, &v); cfg.long_timeout_ms = (int)v; break;
 		case O_RSTO: bad = parse_long(optarg, 1, 600000, &v); cfg.reset_timeout_ms = (int)v; break;
+		case O_CTO: bad = parse_long(optarg, 1, 600000, &v); cfg.connect_timeout_ms = (int)v; break;
 		case O_BRK: bad = parse_long(optarg, 1, 10000, &v); cfg.break_ms = (int)v; break;
 		case O_RETR: bad = parse_long(optarg, 0, 100, &v); cfg.retries = (int)v; break;
 		case O_BACK: {

@@ -13,8 +13,14 @@
  *     it when configured with the emulator's pid, see --pidfile). On a real tty (--tty)
  *     a break is also seen in-band through PARMRK (bytes FF 00 00).
  *     After a break the device resets: 9600, no handles, then "RESET" after --reset-ms.
+ * Over TCP (--tcp ADDR:PORT, loopback addresses only): a Polaris Vega/Lyra. It listens,
+ * prints "tcp: ADDR:PORT" (the port chosen when 0 was asked), and serves one client at
+ * a time: a new client replaces the one before (closed) and finds the device reset as
+ * after a power cycle (9600, not initialized, no handles, frame counter restarted), as
+ * a new connection to a Vega starts a new session. No rate, no break on a socket: the
+ * device takes COMM (OKAY) without a rate to switch; SIGUSR1 still resets it.
  * Faults (docs/tracker.md): --crc-rate, --drop-rate, --garbage-rate, --split,
- * --missing, --ir, --stall, --late-reply-ms, --hang, --hangup. Counters go to --stats (key=value) at
+ * --missing, --ir, --stall, --late-reply-ms, --hang, --hangup (pty), --drop-conn (tcp). Counters go to --stats (key=value) at
  * every fault and at exit (SIGTERM, SIGINT, --duration).
  */
 #include <errno.h>
@@ -30,6 +36,10 @@
 #include <termios.h>
 #include <time.h>
 #include <unistd.h>
+#include <arpa/inet.h>
+#include <netinet/in.h>
+#include <netinet/tcp.h>
+#include <sys/socket.h>
 
 #include "endocal/ndi_proto.h"
 #include "sim.h"
@@ -62,6 +72,10 @@ struct sim {
 	struct sim_device dev;
 	struct sim_motion motion;
 	const char *tty_path;   /* serve this tty instead of a pty */
+	const char *tcp_addr;   /* serve TCP on this loopback ADDR:PORT instead */
+	int listen_fd;          /* tcp: the listening socket */
+	double drop_conn_at;    /* tcp: --drop-conn S (close the client then), 0 none */
+	int drop_conn_done;
 	const char *link_path;
 	const char *stats_path;
 	FILE *send_log;
@@ -124,7 +138,8 @@ static void write_stats(const struct sim *s)
 	K(tx_replies); K(crc_corrupted); K(bytes_dropped); K(garbage_inserted); K(split_replies);
 	K(missing_replies); K(ir_replies); K(ir_frames); K(missing_tool_frames); K(stall_ignored);
 	K(hang_ignored); K(hangups); K(breaks); K(resets_sent); K(baud_changes); K(baud_mismatch_bytes);
-	K(garbled_replies); K(output_overflow); K(late_replies);
+	K(garbled_replies); K(output_overflow); K(late_replies); K(connections); K(conn_closed);
+	K(conn_dropped);
 #undef K
 	fprintf(f, "baud=%ld\nfirst_tracking_frame=%u\ntracking=%d\n", s->dev.baud, st->first_tracking_frame,
 		st->tracking);
@@ -164,8 +179,8 @@ static int speed_of_baud(long b, speed_t *sp)
 static long host_baud(const struct sim *s)
 {
 	struct termios t;
-	if (s->tty_path)
-		return s->dev.baud;
+	if (s->tty_path || s->tcp_addr)
+		return s->dev.baud; /* a real line (ours is the rate) or no line at all */
 	if (tcgetattr(s->master, &t) < 0)
 		return -1;
 	return baud_of_speed(cfgetospeed(&t));
@@ -242,6 +257,60 @@ static int open_tty(struct sim *s)
 	printf("tty: %s\n", s->tty_path);
 	fflush(stdout);
 	return 0;
+}
+
+/* --tcp ADDR:PORT: a listening socket on a loopback address; prints "tcp: ADDR:PORT". */
+static int open_listen(struct sim *s)
+{
+	char host[64];
+	const char *c = strrchr(s->tcp_addr, ':');
+	size_t hn = c ? (size_t)(c - s->tcp_addr) : 0;
+	char *e = NULL;
+	long port = c ? strtol(c + 1, &e, 10) : -1;
+	struct sockaddr_in a;
+	memset(&a, 0, sizeof a);
+	a.sin_family = AF_INET;
+	if (!c || hn == 0 || hn >= sizeof host || !c[1] || *e || port < 0 || port > 65535) {
+		fprintf(stderr, "polaris-sim: --tcp %s: expected ADDR:PORT (e.g. 127.0.0.1:8765, 0 for any free port)\n",
+			s->tcp_addr);
+		return -1;
+	}
+	memcpy(host, s->tcp_addr, hn);
+	host[hn] = '\0';
+	if (inet_pton(AF_INET, host, &a.sin_addr) != 1 || (ntohl(a.sin_addr.s_addr) >> 24) != 127) {
+		fprintf(stderr, "polaris-sim: --tcp %s: only a loopback IPv4 address (127.x.x.x) is served\n",
+			s->tcp_addr);
+		return -1;
+	}
+	a.sin_port = htons((uint16_t)port);
+	int fd = socket(AF_INET, SOCK_STREAM | SOCK_NONBLOCK | SOCK_CLOEXEC, 0), one = 1;
+	if (fd < 0 || setsockopt(fd, SOL_SOCKET, SO_REUSEADDR, &one, sizeof one) < 0 ||
+	    bind(fd, (struct sockaddr *)&a, sizeof a) < 0 || listen(fd, 4) < 0) {
+		fprintf(stderr, "polaris-sim: --tcp %s: %s\n", s->tcp_addr, strerror(errno));
+		if (fd >= 0)
+			close(fd);
+		return -1;
+	}
+	socklen_t al = sizeof a;
+	getsockname(fd, (struct sockaddr *)&a, &al);
+	s->listen_fd = fd;
+	s->master = s->slave_keep = -1;
+	printf("tcp: %s:%u\n", host, (unsigned)ntohs(a.sin_port));
+	fflush(stdout);
+	return 0;
+}
+
+static void drop_client(struct sim *s, const char *why)
+{
+	if (s->master < 0)
+		return;
+	close(s->master);
+	s->master = -1;
+	s->late_n = 0;
+	s->backlog_n = 0;
+	s->line_len = 0;
+	s->dev.st.conn_closed++;
+	say(s, "client gone (%s)", why);
 }
 
 static void set_device_baud(struct sim *s, long b)
@@ -484,6 +553,28 @@ static void hangup(struct sim *s, int64_t now)
 	write_stats(s);
 }
 
+/* A client connects: it replaces the one before, and the device starts afresh, as a
+ * Vega does for a new connection (a power cycle: 9600, no handles, frame counter anew). */
+static void accept_client(struct sim *s, int64_t now)
+{
+	int fd = accept4(s->listen_fd, NULL, NULL, SOCK_NONBLOCK | SOCK_CLOEXEC);
+	if (fd < 0)
+		return;
+	if (s->master >= 0)
+		drop_client(s, "replaced by a new client");
+	int one = 1;
+	(void)setsockopt(fd, IPPROTO_TCP, TCP_NODELAY, &one, sizeof one);
+	s->master = fd;
+	s->dev.st.connections++;
+	s->hang_active = 0;
+	s->reset_at_ns = 0;
+	s->baud_at_ns = 0;
+	sim_device_reset(&s->dev, now);
+	set_device_baud(s, 9600);
+	say(s, "client connected: device reset");
+	write_stats(s);
+}
+
 static int parse_window(const char *arg, double *at, double *dur, int *extra)
 {
 	char *e;
@@ -521,6 +612,8 @@ static void usage(FILE *f)
 		"usage: polaris-sim [options]\n"
 		"  --link PATH          keep a symlink PATH to the pty (re-pointed after --hangup)\n"
 		"  --tty PATH           serve this tty (a real UART) instead of creating a pty\n"
+		"  --tcp ADDR:PORT      serve TCP on a loopback address instead (a Polaris Vega; port 0:\n"
+		"                       any free one, printed as 'tcp: ADDR:PORT'); one client at a time\n"
 		"  --pidfile FILE       write our pid (the driver's break side channel: SIGUSR1)\n"
 		"  --stats FILE         counters as key=value, rewritten at each fault and at exit\n"
 		"  --frame-log FILE     every tracking sample sent: frame,tick,tool,status,qw,qx,qy,qz,x,y,z,rms\n"
@@ -537,6 +630,7 @@ static void usage(FILE *f)
 		"faults (times S in seconds since the first TSTART):\n"
 		"  --seed N  --crc-rate P  --drop-rate P  --garbage-rate P  --split (2-4 writes per reply)\n"
 		"  --missing S:DUR[:TOOL]  --ir S:DUR  --stall S:MS  --hang S  --hangup S:MS\n"
+		"  --drop-conn S        tcp: close the client's connection at S\n"
 		"  --late-reply-ms MS[@P]  a tracking reply (probability P, default 0.01; never two in\n"
 		"                       a row) held back MS ms; later commands wait behind it\n"
 		"  --quiet\n");
@@ -555,7 +649,7 @@ int main(int argc, char **argv)
 	static struct sim s;
 	const char *pidfile = NULL, *traj = NULL, *session = NULL, *frame_log = NULL;
 	uint64_t seed = 1;
-	s.master = s.slave_keep = -1;
+	s.master = s.slave_keep = s.listen_fd = -1;
 	s.reset_ms = 50;
 	s.comm_delay_ms = 50;
 	s.dev.rate_hz = 60;
@@ -563,7 +657,7 @@ int main(int argc, char **argv)
 	s.dev.fault.missing_tool = -1;
 	enum { O_LINK = 256, O_TTY, O_PID, O_STATS, O_FLOG, O_TRAJ, O_SESS, O_RATE, O_FSTART, O_FW, O_STALE,
 	       O_RESETMS, O_DUR, O_SEED, O_CRC, O_DROP, O_GARB, O_SPLIT, O_MISS, O_IR, O_STALL, O_HANG,
-	       O_HANGUP, O_QUIET, O_SLOG, O_CDELAY, O_LATE, O_HELP };
+	       O_HANGUP, O_QUIET, O_SLOG, O_CDELAY, O_LATE, O_TCP, O_DROPC, O_HELP };
 	static const struct option opts[] = {
 		{"link", 1, 0, O_LINK},         {"tty", 1, 0, O_TTY},         {"pidfile", 1, 0, O_PID},
 		{"stats", 1, 0, O_STATS},       {"frame-log", 1, 0, O_FLOG},  {"trajectory", 1, 0, O_TRAJ},
@@ -574,7 +668,7 @@ int main(int argc, char **argv)
 		{"missing", 1, 0, O_MISS},      {"ir", 1, 0, O_IR},           {"stall", 1, 0, O_STALL},
 		{"hang", 1, 0, O_HANG},         {"hangup", 1, 0, O_HANGUP},   {"quiet", 0, 0, O_QUIET},
 		{"help", 0, 0, O_HELP},         {"send-log", 1, 0, O_SLOG},  {"comm-delay", 1, 0, O_CDELAY},
-		{"late-reply-ms", 1, 0, O_LATE},
+		{"late-reply-ms", 1, 0, O_LATE}, {"tcp", 1, 0, O_TCP},        {"drop-conn", 1, 0, O_DROPC},
 		{0, 0, 0, 0},
 	};
 	int c;
@@ -585,6 +679,8 @@ int main(int argc, char **argv)
 		switch (c) {
 		case O_LINK: s.link_path = optarg; break;
 		case O_TTY: s.tty_path = optarg; break;
+		case O_TCP: s.tcp_addr = optarg; break;
+		case O_DROPC: bad = num(optarg, 1e-3, 1e9, &s.drop_conn_at); break;
 		case O_PID: pidfile = optarg; break;
 		case O_STATS: s.stats_path = optarg; break;
 		case O_FLOG: frame_log = optarg; break;
@@ -639,6 +735,14 @@ int main(int argc, char **argv)
 		return 2;
 	}
 	char err[512];
+	if (s.tcp_addr && s.tty_path) {
+		fprintf(stderr, "polaris-sim: --tcp and --tty exclude each other\n");
+		return 2;
+	}
+	if (s.drop_conn_at > 0 && !s.tcp_addr) {
+		fprintf(stderr, "polaris-sim: --drop-conn needs --tcp\n");
+		return 2;
+	}
 	if (traj && session) {
 		fprintf(stderr, "polaris-sim: --trajectory and --session exclude each other\n");
 		return 2;
@@ -670,7 +774,7 @@ int main(int argc, char **argv)
 	sigaction(SIGINT, &sa, NULL);
 	signal(SIGPIPE, SIG_IGN);
 
-	if (s.tty_path ? open_tty(&s) : open_pty(&s))
+	if (s.tcp_addr ? open_listen(&s) : s.tty_path ? open_tty(&s) : open_pty(&s))
 		return 1;
 	if (pidfile) {
 		FILE *f = fopen(pidfile, "w");
@@ -699,8 +803,9 @@ int main(int argc, char **argv)
 			timeout = ms < 0 ? 0 : ms < timeout ? (int)ms : timeout;
 		}
 		/* busy with a late reply: input stays in the pty until it has gone */
-		struct pollfd p[2] = {{sig_pipe[0], POLLIN, 0}, {s.master, s.late_n ? 0 : POLLIN, 0}};
-		int np = s.master >= 0 ? 2 : 1;
+		struct pollfd p[3] = {{sig_pipe[0], POLLIN, 0}, {s.master, s.late_n ? 0 : POLLIN, 0}, {s.listen_fd, POLLIN, 0}};
+		/* the listening socket last: with no client, p[1] is skipped by an fd of -1 */
+		int np = s.listen_fd >= 0 ? 3 : s.master >= 0 ? 2 : 1;
 		if (poll(p, (nfds_t)np, timeout) < 0 && errno != EINTR) {
 			perror("polaris-sim: poll");
 			break;
@@ -713,12 +818,16 @@ int main(int argc, char **argv)
 			if (s.master >= 0)
 				do_break(&s, now);
 		}
-		if (np == 2 && (p[1].revents & POLLIN)) {
+		if (np >= 2 && s.master >= 0 && (p[1].revents & (POLLIN | POLLHUP | POLLERR))) {
 			uint8_t b[4096];
 			ssize_t r = read(s.master, b, sizeof b);
 			if (r > 0)
 				on_input(&s, b, (size_t)r, now);
+			else if (s.tcp_addr && (r == 0 || (errno != EAGAIN && errno != EINTR)))
+				drop_client(&s, r == 0 ? "closed by the host" : strerror(errno));
 		}
+		if (np == 3 && (p[2].revents & POLLIN))
+			accept_client(&s, now);
 		if (s.late_n && now >= s.late_at_ns && s.master >= 0) {
 			size_t n = s.late_n;
 			s.late_n = 0;
@@ -745,10 +854,17 @@ int main(int argc, char **argv)
 			write_stats(&s);
 		}
 		double tt = sim_device_track_time(&s.dev, now);
-		if (!s.tty_path && s.dev.fault.hangup_ms > 0 && !s.hangup_done && tt >= s.dev.fault.hangup_at &&
+		if (!s.tty_path && !s.tcp_addr && s.dev.fault.hangup_ms > 0 && !s.hangup_done && tt >= s.dev.fault.hangup_at &&
 		    s.master >= 0) {
 			s.hangup_done = 1;
 			hangup(&s, now);
+		}
+		if (s.tcp_addr && s.drop_conn_at > 0 && !s.drop_conn_done && tt >= s.drop_conn_at && s.master >= 0) {
+			s.drop_conn_done = 1;
+			say(&s, "fault: connection dropped");
+			s.dev.st.conn_dropped++;
+			drop_client(&s, "--drop-conn");
+			write_stats(&s);
 		}
 		if (s.reopen_at_ns && now >= s.reopen_at_ns) {
 			s.reopen_at_ns = 0;

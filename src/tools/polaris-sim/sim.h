@@ -74,6 +74,7 @@ struct sim_stats {
 	uint64_t breaks, resets_sent, baud_changes, baud_mismatch_bytes, garbled_replies;
 	uint64_t output_overflow;
 	uint64_t late_replies;   /* tracking replies held back --late-reply-ms */
+	uint64_t connections, conn_closed, conn_dropped; /* tcp: clients accepted, closed, by --drop-conn */
 	long baud;
 	uint32_t first_tracking_frame;
 	int tracking;
