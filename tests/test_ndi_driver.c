@@ -86,6 +86,9 @@ static struct mock {
 	size_t rx_len, rx_off;
 	char cmds[8192];    /* names of the commands seen, space separated */
 	int opens, breaks;
+	int net;            /* the network mock (mock_net_ops): no line, connect delay */
+	int64_t connect_at; /* net: the connect completes then (INT64_MAX: never) */
+	int connects_finished;
 } M;
 
 static struct sim_device dev;
@@ -103,6 +106,8 @@ static void push_reply(const uint8_t *b, size_t n, int64_t at)
 
 static int64_t wire_ns(size_t n)
 {
+	if (M.net)
+		return (int64_t)n * 80; /* 100 Mbit/s */
 	return (int64_t)n * 10 * 1000000000LL / (M.host_baud ? M.host_baud : 9600);
 }
 
@@ -249,6 +254,47 @@ static void m_close(struct serial_port *s)
 
 static const struct serial_ops mock_ops = {"mock", m_open, m_set_baud, m_read, m_write, m_set_break, m_flush, m_close};
 
+/* The network mock: a connect that takes until connect_at, no line (a break or a rate
+ * switch would fail the test); a new connection finds the device reset, as a Vega. */
+static int n_open(struct serial_port *s, const char *path, long baud)
+{
+	int rc = m_open(s, path, baud);
+	if (rc != EC_OK)
+		return rc;
+	sim_device_reset(&dev, M.now);
+	M.qn = 0;
+	M.mute = 0;
+	return EC_EAGAIN;
+}
+
+static int n_finish(struct serial_port *s)
+{
+	(void)s;
+	if (M.now < M.connect_at)
+		return EC_EAGAIN;
+	M.connects_finished++;
+	return EC_OK;
+}
+
+static int n_set_baud(struct serial_port *s, long baud)
+{
+	(void)s;
+	(void)baud;
+	fail_msg("set_baud on a link without a line");
+	return EC_EARG;
+}
+
+static int n_set_break(struct serial_port *s, int on)
+{
+	(void)s;
+	if (on)
+		fail_msg("a break on a link without a line");
+	return EC_OK;
+}
+
+static const struct serial_ops mock_net_ops = {"mocknet", n_open,  n_set_baud, m_read, m_write, n_set_break,
+					       m_flush,   m_close, n_finish,   1};
+
 /* ---- harness ------------------------------------------------------------------------- */
 
 static struct ndi_frame frames[4096];
@@ -297,7 +343,10 @@ static void run_until(int64_t t_end)
 			next = M.reset_at;
 		if (M.baud_at && M.baud_at < next)
 			next = M.baud_at;
-		if (ndi_driver_fd(&drv) >= 0 && (ndi_driver_events(&drv) & POLLOUT))
+		int connecting = M.net && ndi_driver_state(&drv) == NDI_STATE_CONNECT && M.now < M.connect_at;
+		if (connecting && M.connect_at < next)
+			next = M.connect_at;
+		if (ndi_driver_fd(&drv) >= 0 && (ndi_driver_events(&drv) & POLLOUT) && !connecting)
 			next = M.now; /* the port is writable at once */
 		if (next > M.now)
 			M.now = next;
@@ -306,7 +355,8 @@ static void run_until(int64_t t_end)
 		if (ndi_driver_fd(&drv) >= 0) {
 			if (M.rx_off < M.rx_len)
 				rev |= POLLIN;
-			if (ndi_driver_events(&drv) & POLLOUT)
+			if ((ndi_driver_events(&drv) & POLLOUT) &&
+			    !(M.net && ndi_driver_state(&drv) == NDI_STATE_CONNECT && M.now < M.connect_at))
 				rev |= POLLOUT;
 			if (M.vanish)
 				rev |= POLLIN;
@@ -958,6 +1008,72 @@ static void test_late_reply_keeps_pairing(void **state)
 	assert_int_equal(k->frames_lost, k->frames_lost_stalled);
 }
 
+/* Over a link without a line (TCP): CONNECT until the connect completes, INIT then VER
+ * (no COMM), tracking with every frame; a silent device gets a new connection, never a
+ * break; a connect that never completes times out into the back-off. */
+static void test_network_link(void **state)
+{
+	(void)state;
+	setup_world(0, NULL);
+	M.net = 1;
+	M.connect_at = M.now + 30 * MS_;
+	struct ndi_driver_config c = base_cfg(2);
+	c.transport = &mock_net_ops;
+	c.connect_timeout_ms = 200;
+	assert_int_equal(start(&c), EC_OK);
+	assert_int_equal(ndi_driver_state(&drv), NDI_STATE_CONNECT);
+	assert_int_equal(ndi_driver_events(&drv), POLLOUT);
+	run_until(M.now + 20 * MS_);
+	assert_int_equal(ndi_driver_state(&drv), NDI_STATE_CONNECT);
+	run_until(M.now + 2000 * MS_);
+	assert_int_equal(ndi_driver_state(&drv), NDI_STATE_TRACKING);
+	assert_int_equal(M.connects_finished, 1);
+	assert_true(strncmp(M.cmds, "INIT VER PHSR ", 14) == 0); /* no COMM */
+	assert_null(strstr(M.cmds, "COMM"));
+	assert_int_equal(ndi_driver_baud(&drv), 0);
+	const struct ndi_driver_counters *k = ndi_driver_counters(&drv);
+	assert_true(n_frames > 100);
+	assert_int_equal(k->frames_lost, 0);
+
+	/* the device goes silent: retries, then a new connection (no break) */
+	M.mute = 1;
+	int64_t t_mute = M.now;
+	run_until(M.now + 1500 * MS_);
+	assert_int_equal(M.breaks, 0);
+	assert_int_equal(k->breaks, 0);
+	assert_true(k->reconnects >= 1);
+	assert_int_equal(ndi_driver_state(&drv), NDI_STATE_TRACKING); /* n_open un-muted it */
+	assert_int_equal(k->setups, 2);
+	size_t before = n_frames;
+	run_until(M.now + 1000 * MS_);
+	assert_true(n_frames - before >= 59);
+	assert_int_equal(k->frames_lost, 0);
+	/* the gap is counted from the frame times: the silence, the back-off, the set-up */
+	size_t s2 = 1;
+	while (s2 < n_frames && frames[s2].session == frames[s2 - 1].session)
+		s2++;
+	assert_true(s2 < before);
+	double gap_frames = (double)(frames[s2].t_frame_ns - frames[s2 - 1].t_frame_ns) * 60e-9 - 1;
+	print_message("silent %.1f ms after the last frame: %.1f frame periods without a frame, %llu counted\n",
+		      (double)(t_mute - frames[s2 - 1].t_frame_ns) / 1e6, gap_frames,
+		      (unsigned long long)k->frames_lost_down);
+	assert_true(gap_frames > 20); /* the silence alone: retries of 100 ms */
+	assert_true(k->frames_lost_down >= (uint64_t)(gap_frames - 2) && k->frames_lost_down <= (uint64_t)(gap_frames + 2));
+
+	/* a connect that never completes: CONNECT times out, counted, retried after the back-off */
+	M.vanish = 1;
+	M.connect_at = INT64_MAX;
+	uint64_t fails = k->open_failures;
+	run_until(M.now + 2000 * MS_); /* back-off 250, connect 200, back-off 500, connect 200 */
+	print_message("open failures %llu -> %llu, state %s, %s\n", (unsigned long long)fails,
+		      (unsigned long long)k->open_failures, ndi_driver_state_name(ndi_driver_state(&drv)),
+		      ndi_driver_last_error(&drv));
+	assert_true(k->open_failures >= fails + 2);
+	assert_true(strstr(ndi_driver_last_error(&drv), "connect timed out") != NULL);
+	assert_int_equal(M.breaks, 0);
+	ndi_driver_stop(&drv);
+}
+
 int main(void)
 {
 	const struct CMUnitTest tests[] = {
@@ -968,7 +1084,7 @@ int main(void)
 		cmocka_unit_test(test_calls_out_of_order),      cmocka_unit_test(test_queue_overrun),
 		cmocka_unit_test(test_feed_api),               cmocka_unit_test(test_short_writes),
 		cmocka_unit_test(test_frame_counter_jump),      cmocka_unit_test(test_noise_ends_quiet_wait),
-		cmocka_unit_test(test_late_reply_keeps_pairing),
+		cmocka_unit_test(test_late_reply_keeps_pairing), cmocka_unit_test(test_network_link),
 	};
 	return cmocka_run_group_tests(tests, group_setup, group_teardown);
 }
