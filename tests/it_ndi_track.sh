@@ -4,7 +4,9 @@
 # across a 32-bit frame-number wrap with no lost frame and poses equal to the
 # trajectory within float precision; TX (option 0801) within its 4/2 decimals;
 # automatic TX for firmware known to return bad BX replies with >= 3 tools; an
-# `endocal synth`-style session streamed as tool 0; other rates; stale handles freed.
+# `endocal synth`-style session streamed as tool 0; a wired (active) tool tracked without
+# a ROM file (polaris-sim --active 1), alone and after a ROM tool; other rates; stale
+# handles freed.
 set -u
 here=$(cd "$(dirname "$0")" && pwd)
 . "$here/lib_ndi_it.sh"
@@ -115,6 +117,35 @@ sim_start --firmware "AURORA Rev 007"
 track --rom "$WORK/rom0.rom" --rom "$WORK/rom1.rom" --rom "$WORK/rom2.rom" --bx --frames 10
 sim_stop
 expect_eq "--bx forces BX" "$(kv "$WORK/track.cnt" mode)" BX
+
+echo "== a wired (active) tool: no ROM file, initialized from the device's own description"
+sim_start --trajectory "$WORK/traj.csv" --active 1 --seed 3
+track --frames 120
+rc=$?
+sim_stop
+expect_eq "track exit status" $rc 0
+expect_eq "tools" "$(kv "$WORK/track.cnt" tools)" 1
+expect_eq "tool 0" "$(kv "$WORK/track.cnt" tool0)" "wired handle=01 port=01 serial=3A1F0001"
+expect_eq "wired tool logged with port and serial" "$(grep -c 'tool 0 (wired, port 01, serial 3A1F0001) on handle 01' "$WORK/track.err")" 1
+expect_eq "ROM chunks written to the device (PVWR)" "$(kv "$WORK/sim.stats" pvwr_commands)" 0
+first=$(kv "$WORK/sim.stats" first_tracking_frame)
+read -r n bad missing notvalid mq mt < <(compare_traj "$first" 3e-7 1.2e-7 1e-6)
+expect_eq "wired tool samples compared with the trajectory" "$n" 120
+expect_eq "wired tool samples beyond float precision (max |dq| $mq, |dt| $mt mm)" "$bad" 0
+expect_eq "wired tool samples not valid" "$notvalid" 0
+echo "== a ROM tool and a wired one: the wired tool comes after the ROM files"
+sim_start --trajectory "$WORK/traj.csv" --active 1 --seed 4
+track --rom "$WORK/rom0.rom" --frames 120
+rc=$?
+sim_stop
+expect_eq "track exit status" $rc 0
+expect_eq "tool 0" "$(kv "$WORK/track.cnt" tool0)" "rom handle=02 file=$WORK/rom0.rom"
+expect_eq "tool 1" "$(kv "$WORK/track.cnt" tool1)" "wired handle=01 port=01 serial=3A1F0001"
+expect_eq "ROM chunks written (600 bytes: 10)" "$(kv "$WORK/sim.stats" pvwr_commands)" 10
+first=$(kv "$WORK/sim.stats" first_tracking_frame)
+read -r n bad missing notvalid mq mt < <(compare_traj "$first" 3e-7 1.2e-7 1e-6)
+expect_eq "samples of both compared with the trajectory" "$n" 240
+expect_eq "samples beyond float precision (max |dq| $mq, |dt| $mt mm)" "$bad" 0
 
 echo "== a synth session streamed as tool 0"
 awk 'BEGIN { print "t,hx,hy,hz,hqw,hqx,hqy,hqz,ex,ey,ez,eqw,eqx,eqy,eqz"

@@ -13,6 +13,10 @@
  *   VER        VER:0 at the new rate (proves the switch; logs the firmware)
  *   FREE       PHSR:01 and PHF for each stale handle
  *   LOAD       per ROM: PHRQ, PVWR in 64-byte chunks, PINIT, PENA (dynamic)
+ *   WIRED      PHSR:02: the handles still to initialize are wired (active) tools plugged
+ *              into the device, which holds their description (no ROM file): per tool
+ *              PINIT, PHINF:hh0021 (serial number, port), PENA (dynamic). They become the
+ *              tools n_roms, n_roms + 1, ... in handle order (ndi_driver_tool_info)
  *   START      TSTART
  *   TRACKING   BX:0801 (or TX:0801) requests, back to back, at least 0.27 period apart
  *   RECONNECT  port closed after a failure; reopened after a back-off (doubling from
@@ -118,6 +122,19 @@ enum ndi_driver_state {
 	NDI_STATE_TRACKING,
 	NDI_STATE_RECONNECT,
 	NDI_STATE_CONNECT,    /* network transport: connect under way (connect_timeout_ms) */
+	NDI_STATE_WIRED,      /* wired (active) tools found by PHSR:02 initialized, enabled */
+};
+
+#define NDI_TOOL_SERIAL_MAX 9    /* 8 characters of a PHINF serial number + NUL */
+
+/* What the driver knows of one of its tools (ndi_driver_tool_info). */
+struct ndi_tool_info {
+	int32_t tool;           /* index: 0 .. n_roms - 1 the ROM files, then wired tools */
+	uint8_t handle;         /* device port handle in the current set-up */
+	uint8_t wired;          /* 1: a wired (active) tool described by the device itself */
+	char port[3];           /* wired: the physical port from PHINF ("01".."12"), else "" */
+	char serial[NDI_TOOL_SERIAL_MAX]; /* wired: PHINF serial number (8 characters), else "" */
+	const char *rom_path;   /* ROM tools: the file (owned by the driver), else NULL */
 };
 
 struct ndi_driver_config {
@@ -245,6 +262,10 @@ struct ndi_driver {
 	uint32_t n_free;               /* stale handles to free */
 	uint8_t free_handle[NDI_MAX_HANDLES];
 	uint32_t tool_i, chunk_i;
+	uint32_t n_wired;              /* wired tools found in this set-up (PHSR:02) */
+	uint8_t wired_handle[NDI_MAX_TOOLS];
+	char wired_port[NDI_MAX_TOOLS][3];
+	char wired_serial[NDI_MAX_TOOLS][NDI_TOOL_SERIAL_MAX];
 	char firmware[NDI_FIRMWARE_MAX];
 	/* tracking */
 	uint32_t session;
@@ -319,6 +340,14 @@ int ndi_driver_feed(struct ndi_driver *d, const uint8_t *data, size_t n, int64_t
 /* Pops the oldest completed frame. EC_OK, EC_EAGAIN (none), EC_EARG; *out untouched
  * unless EC_OK. */
 int ndi_driver_next_frame(struct ndi_driver *d, struct ndi_frame *out);
+
+/* Tools known now: the ROM files, plus the wired tools found by the last set-up (0 of
+ * those before WIRED has run; a set-up after a reconnect finds them again, in handle
+ * order, so a tool keeps its index as long as the same tools are plugged in). */
+uint32_t ndi_driver_n_tools(const struct ndi_driver *d);
+/* Tool i (0 .. ndi_driver_n_tools - 1). EC_OK, EC_EARG (NULL, i out of range; *out
+ * untouched). */
+int ndi_driver_tool_info(const struct ndi_driver *d, uint32_t i, struct ndi_tool_info *out);
 
 enum ndi_driver_state ndi_driver_state(const struct ndi_driver *d);
 /* "PROBE", "TRACKING", ...; never NULL. */

@@ -75,6 +75,7 @@ const char *ndi_driver_state_name(enum ndi_driver_state s)
 	case NDI_STATE_TRACKING: return "TRACKING";
 	case NDI_STATE_RECONNECT: return "RECONNECT";
 	case NDI_STATE_CONNECT: return "CONNECT";
+	case NDI_STATE_WIRED: return "WIRED";
 	}
 	return "?";
 }
@@ -340,6 +341,32 @@ int ndi_driver_next_frame(struct ndi_driver *d, struct ndi_frame *out)
 	*out = d->queue[d->q_head];
 	d->q_head = (d->q_head + 1) % NDI_DRIVER_QUEUE;
 	d->q_len--;
+	return EC_OK;
+}
+
+uint32_t ndi_driver_n_tools(const struct ndi_driver *d)
+{
+	return d ? d->cfg.n_roms + d->n_wired : 0;
+}
+
+int ndi_driver_tool_info(const struct ndi_driver *d, uint32_t i, struct ndi_tool_info *out)
+{
+	if (!d || !out || i >= ndi_driver_n_tools(d))
+		return EC_EARG;
+	struct ndi_tool_info t;
+	memset(&t, 0, sizeof t);
+	t.tool = (int32_t)i;
+	if (i < d->cfg.n_roms) {
+		t.handle = d->handle[i];
+		t.rom_path = d->cfg.rom_path[i];
+	} else {
+		uint32_t k = i - d->cfg.n_roms;
+		t.handle = d->wired_handle[k];
+		t.wired = 1;
+		memcpy(t.port, d->wired_port[k], sizeof t.port);
+		memcpy(t.serial, d->wired_serial[k], sizeof t.serial);
+	}
+	*out = t;
 	return EC_OK;
 }
 

@@ -8,6 +8,7 @@
  *                 waiting for a quiet line
  *   ndi_setup.c   the set-up sequence (PROBE ... START), replies and timers dispatched
  *                 by state, escalation (retry, break, reconnect)
+ *   ndi_wired.c   WIRED: wired (active) tools initialized from the device's own data
  *   ndi_track.c   tracking: request pacing, request/reply pairing, the frame-number
  *                 map, building struct ndi_frame
  * Times are CLOCK_MONOTONIC ns, as in ndi_driver.h. None of these allocates.
@@ -53,6 +54,15 @@ void ndi_drv_start_quiet(struct ndi_driver *d, int64_t now);
 /* ndi_setup.c */
 void ndi_drv_on_reply(struct ndi_driver *d, int rc, const struct ndi_reply *r, int64_t now);
 void ndi_drv_on_timer(struct ndi_driver *d, int64_t now);
+
+/* ndi_wired.c: WIRED (after LOAD, before START) */
+void ndi_drv_enter_wired(struct ndi_driver *d, int64_t now);
+/* a reply (EC_OK) in WIRED */
+void ndi_drv_wired_reply(struct ndi_driver *d, const struct ndi_reply *r, int64_t now);
+/* an ERRORxx in WIRED: that tool is left out (or PHINF's details), the set-up goes on */
+void ndi_drv_wired_error(struct ndi_driver *d, unsigned code, int64_t now);
+/* START (ndi_setup.c) */
+void ndi_drv_enter_start(struct ndi_driver *d, int64_t now);
 
 /* ndi_track.c */
 void ndi_drv_enter_tracking(struct ndi_driver *d, int64_t now);

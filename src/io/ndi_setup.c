@@ -1,8 +1,8 @@
 /*
  * ndi_setup.c — the Polaris driver's set-up sequence and its event dispatch
  * (ndi_driver.h): PROBE (INIT at 9600), BREAK and WAIT_RESET, COMM and the host switch,
- * VER, FREE (PHSR:01, PHF), LOAD (PHRQ, PVWR chunks, PINIT, PENA per ROM), START
- * (TSTART); then ndi_track.c. Every reply and timer goes through ndi_drv_on_reply and
+ * VER, FREE (PHSR:01, PHF), LOAD (PHRQ, PVWR chunks, PINIT, PENA per ROM), WIRED
+ * (ndi_wired.c), START (TSTART); then ndi_track.c. Every reply and timer goes through ndi_drv_on_reply and
  * ndi_drv_on_timer, which dispatch by state. Escalation: a command is re-sent up to
  * `retries` times; then in set-up a serial break (the device restarts at 9600 and says
  * RESET), and after `retries` breaks, or while tracking, a reconnect.
@@ -68,7 +68,7 @@ static void send_free_step(struct ndi_driver *d, int64_t now)
 	ndi_drv_send_cmd(d, cmd, NDI_REPLY_OKAY, 0, now);
 }
 
-static void enter_start(struct ndi_driver *d, int64_t now)
+void ndi_drv_enter_start(struct ndi_driver *d, int64_t now)
 {
 	ndi_drv_set_state(d, NDI_STATE_START);
 	ndi_drv_send_cmd(d, "TSTART:", NDI_REPLY_OKAY, 1, now);
@@ -78,7 +78,7 @@ static void send_load_step(struct ndi_driver *d, int64_t now)
 {
 	char cmd[32];
 	if (d->tool_i >= d->cfg.n_roms) {
-		enter_start(d, now);
+		ndi_drv_enter_wired(d, now);
 		return;
 	}
 	uint32_t t = d->tool_i;
@@ -181,6 +181,11 @@ static void on_device_error(struct ndi_driver *d, int64_t now)
 		ndi_drv_set_error(d, EC_EDEVICE, "%s: falling back to 115200 baud", why);
 		d->baud_target = 115200;
 		enter_comm(d, now);
+		return;
+	}
+	if (d->state == NDI_STATE_WIRED && d->step > 0) {
+		ndi_drv_log(d, "%s", why);
+		ndi_drv_wired_error(d, code, now);
 		return;
 	}
 	if (d->state == NDI_STATE_FREE && d->step > 0) {
@@ -332,6 +337,11 @@ void ndi_drv_on_reply(struct ndi_driver *d, int rc, const struct ndi_reply *r, i
 		if (r->kind != NDI_REPLY_TX && r->kind != NDI_REPLY_BX)
 			break;
 		ndi_drv_on_tracking_reply(d, r, now);
+		return;
+	case NDI_STATE_WIRED:
+		if (r->kind == NDI_REPLY_WARNING)
+			break;
+		ndi_drv_wired_reply(d, r, now);
 		return;
 	default:
 		on_okay_like(d, r, now);

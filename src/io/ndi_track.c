@@ -47,7 +47,7 @@ void ndi_drv_enter_tracking(struct ndi_driver *d, int64_t now)
 	if (d->cfg.mode == NDI_TRACK_BX || d->cfg.mode == NDI_TRACK_TX)
 		d->mode_active = d->cfg.mode;
 	else
-		d->mode_active = d->cfg.n_roms >= 3 && firmware_wants_tx(d->firmware) ? NDI_TRACK_TX : NDI_TRACK_BX;
+		d->mode_active = ndi_driver_n_tools(d) >= 3 && firmware_wants_tx(d->firmware) ? NDI_TRACK_TX : NDI_TRACK_BX;
 	d->session++;
 	d->have_frame = 0;
 	d->map_valid = 0;
@@ -64,7 +64,7 @@ void ndi_drv_enter_tracking(struct ndi_driver *d, int64_t now)
 	else
 		snprintf(link, sizeof link, "at %ld baud", d->port.baud);
 	ndi_drv_log(d, "tracking with %s %s, %u tool(s), firmware '%s'", d->mode_active == NDI_TRACK_TX ? "TX" : "BX",
-		    link, (unsigned)d->cfg.n_roms, d->firmware);
+		    link, (unsigned)ndi_driver_n_tools(d), d->firmware);
 	d->next_ask_ns = now;
 	d->deadline_ns = now;
 }
@@ -136,6 +136,9 @@ static int tool_of_handle(const struct ndi_driver *d, uint8_t h)
 	for (uint32_t i = 0; i < d->cfg.n_roms; i++)
 		if (d->handle[i] == h)
 			return (int)i;
+	for (uint32_t k = 0; k < d->n_wired; k++)
+		if (d->wired_handle[k] == h)
+			return (int)(d->cfg.n_roms + k);
 	return -1;
 }
 

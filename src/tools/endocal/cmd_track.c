@@ -3,7 +3,8 @@
  * one CSV line per tool per frame:
  *   frame,t_mono_s,tool,status,qw,qx,qy,qz,x,y,z,rms
  * frame is the device frame number, t_mono_s the frame's CLOCK_MONOTONIC time from the
- * driver's frame-number map (s), tool the index of its --rom (-1: not ours), status
+ * driver's frame-number map (s), tool the index of its --rom, then the wired (active)
+ * tools the device describes itself, in handle order (-1: not ours), status
  * valid|missing|disabled, the pose T_tracker_from_tool (quaternion w first, mm) and the
  * marker fit rms (mm). State changes and faults go to stderr; the driver's counters go
  * to stderr at the end (and to --counters FILE as key=value). This is the first thing
@@ -229,6 +230,10 @@ static int cmd_track(int argc, char **argv)
 		}
 		last_state = ndi_driver_state(&drv);
 	}
+	uint32_t n_tools = ndi_driver_n_tools(&drv);
+	struct ndi_tool_info tinfo[NDI_MAX_TOOLS];
+	for (uint32_t i = 0; i < n_tools; i++)
+		ndi_driver_tool_info(&drv, i, &tinfo[i]);
 	long baud_final = ndi_driver_baud(&drv);
 	enum ndi_track_mode mode_final = ndi_driver_track_mode(&drv);
 	ndi_driver_stop(&drv);
@@ -248,6 +253,16 @@ static int cmd_track(int argc, char **argv)
 			fprintf(f, "baud_final=%ld\nstate_final=%s\nframes_printed=%ld\nmode=%s\n", baud_final,
 				ndi_driver_state_name(last_state), got,
 				mode_final == NDI_TRACK_TX ? "TX" : mode_final == NDI_TRACK_BX ? "BX" : "none");
+			/* the tools of the last set-up: ROM files, then wired tools with port and serial */
+			fprintf(f, "tools=%u\n", (unsigned)n_tools);
+			for (uint32_t i = 0; i < n_tools; i++) {
+				const struct ndi_tool_info *ti = &tinfo[i];
+				if (ti->wired)
+					fprintf(f, "tool%u=wired handle=%02X port=%s serial=%s\n", (unsigned)i, ti->handle,
+						ti->port[0] ? ti->port : "?", ti->serial[0] ? ti->serial : "?");
+				else
+					fprintf(f, "tool%u=rom handle=%02X file=%s\n", (unsigned)i, ti->handle, ti->rom_path);
+			}
 			fclose(f);
 		}
 	}

@@ -138,7 +138,7 @@ static void write_stats(const struct sim *s)
 	K(tx_replies); K(crc_corrupted); K(bytes_dropped); K(garbage_inserted); K(split_replies);
 	K(missing_replies); K(ir_replies); K(ir_frames); K(missing_tool_frames); K(stall_ignored);
 	K(hang_ignored); K(hangups); K(breaks); K(resets_sent); K(baud_changes); K(baud_mismatch_bytes);
-	K(garbled_replies); K(output_overflow); K(late_replies); K(connections); K(conn_closed);
+	K(garbled_replies); K(output_overflow); K(late_replies); K(connections); K(conn_closed); K(pvwr_commands);
 	K(conn_dropped);
 #undef K
 	fprintf(f, "baud=%ld\nfirst_tracking_frame=%u\ntracking=%d\n", s->dev.baud, st->first_tracking_frame,
@@ -624,6 +624,7 @@ static void usage(FILE *f)
 		"  --rate HZ            frame rate [60]    --frame-start N   first frame number [0]\n"
 		"  --firmware TAG       Freeze Tag in VER [polaris-sim 001]\n"
 		"  --stale N            N handles waiting to be freed at power-up\n"
+		"  --active N           N wired (active) tools plugged in (ports 1..N, handles 1..N)\n"
 		"  --reset-ms MS        delay from break to RESET [50]\n"
 		"  --comm-delay MS      delay from COMM's OKAY to the device's own switch [50]\n"
 		"  --duration S         exit after S seconds\n"
@@ -657,7 +658,7 @@ int main(int argc, char **argv)
 	s.dev.fault.missing_tool = -1;
 	enum { O_LINK = 256, O_TTY, O_PID, O_STATS, O_FLOG, O_TRAJ, O_SESS, O_RATE, O_FSTART, O_FW, O_STALE,
 	       O_RESETMS, O_DUR, O_SEED, O_CRC, O_DROP, O_GARB, O_SPLIT, O_MISS, O_IR, O_STALL, O_HANG,
-	       O_HANGUP, O_QUIET, O_SLOG, O_CDELAY, O_LATE, O_TCP, O_DROPC, O_HELP };
+	       O_HANGUP, O_QUIET, O_SLOG, O_CDELAY, O_LATE, O_TCP, O_DROPC, O_ACTIVE, O_HELP };
 	static const struct option opts[] = {
 		{"link", 1, 0, O_LINK},         {"tty", 1, 0, O_TTY},         {"pidfile", 1, 0, O_PID},
 		{"stats", 1, 0, O_STATS},       {"frame-log", 1, 0, O_FLOG},  {"trajectory", 1, 0, O_TRAJ},
@@ -669,6 +670,7 @@ int main(int argc, char **argv)
 		{"hang", 1, 0, O_HANG},         {"hangup", 1, 0, O_HANGUP},   {"quiet", 0, 0, O_QUIET},
 		{"help", 0, 0, O_HELP},         {"send-log", 1, 0, O_SLOG},  {"comm-delay", 1, 0, O_CDELAY},
 		{"late-reply-ms", 1, 0, O_LATE}, {"tcp", 1, 0, O_TCP},        {"drop-conn", 1, 0, O_DROPC},
+		{"active", 1, 0, O_ACTIVE},
 		{0, 0, 0, 0},
 	};
 	int c;
@@ -680,6 +682,7 @@ int main(int argc, char **argv)
 		case O_LINK: s.link_path = optarg; break;
 		case O_TTY: s.tty_path = optarg; break;
 		case O_TCP: s.tcp_addr = optarg; break;
+		case O_ACTIVE: bad = num(optarg, 0, 4, &dummy); s.dev.active = (int)dummy; break;
 		case O_DROPC: bad = num(optarg, 1e-3, 1e9, &s.drop_conn_at); break;
 		case O_PID: pidfile = optarg; break;
 		case O_STATS: s.stats_path = optarg; break;

@@ -49,7 +49,8 @@ struct sim_handle {
 	int stale;        /* "to be freed" (PHSR:01) */
 	int initialized;
 	int enabled;
-	int tool;         /* index in allocation order (motion tool) */
+	int tool;         /* index in allocation order (motion tool); wired: set by PINIT */
+	int wired;        /* a wired (active) tool in port `wired` (1-based), described by itself */
 	uint32_t rom_bytes;
 	uint8_t rom[SIM_ROM_MAX];
 };
@@ -74,6 +75,7 @@ struct sim_stats {
 	uint64_t breaks, resets_sent, baud_changes, baud_mismatch_bytes, garbled_replies;
 	uint64_t output_overflow;
 	uint64_t late_replies;   /* tracking replies held back --late-reply-ms */
+	uint64_t pvwr_commands;  /* ROM chunks written (PVWR answered OKAY) */
 	uint64_t connections, conn_closed, conn_dropped; /* tcp: clients accepted, closed, by --drop-conn */
 	long baud;
 	uint32_t first_tracking_frame;
@@ -86,6 +88,7 @@ struct sim_device {
 	uint32_t frame_start;
 	const char *firmware;
 	int stale_at_boot;
+	int active;                /* --active N: wired tools in ports 1..N (handles 1..N) */
 	struct sim_motion *motion;
 	struct sim_faults fault;
 	FILE *frame_log;

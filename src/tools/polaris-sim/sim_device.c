@@ -73,6 +73,17 @@ void sim_device_reset(struct sim_device *d, int64_t now_ns)
 	d->frame_base = d->frame_start;
 	d->next_tool = 0;
 	memset(d->h, 0, sizeof d->h);
+	/* wired tools are found again at every power-up: a handle each, their SROM read from
+	 * the tool (64 bytes here), waiting for PINIT */
+	for (int i = 0; i < d->active && i < SIM_MAX_HANDLES; i++) {
+		struct sim_handle *w = &d->h[i + 1];
+		w->used = 1;
+		w->wired = i + 1;
+		w->tool = -1;
+		w->rom_bytes = 64;
+		for (int k = 0; k < 64; k++)
+			w->rom[k] = (uint8_t)(0xA0 + i + k);
+	}
 	d->st.tracking = 0;
 	d->st.baud = 9600;
 }
@@ -81,7 +92,7 @@ void sim_device_boot(struct sim_device *d, int64_t now_ns)
 {
 	motion_carry = 0;
 	sim_device_reset(d, now_ns);
-	for (int i = 0; i < d->stale_at_boot && i < SIM_MAX_HANDLES; i++) {
+	for (int i = d->active; i < d->active + d->stale_at_boot && i < SIM_MAX_HANDLES; i++) {
 		d->h[i + 1].used = 1;
 		d->h[i + 1].stale = 1;
 		d->h[i + 1].tool = -1;
@@ -509,6 +520,7 @@ size_t sim_device_command(struct sim_device *d, const char *line, size_t len, in
 		}
 		if (addr + 64 > h->rom_bytes)
 			h->rom_bytes = addr + 64;
+		d->st.pvwr_commands++;
 		return text_reply(out, cap, "OKAY");
 	}
 	if (!strcmp(name, "PINIT")) {
@@ -519,6 +531,8 @@ size_t sim_device_command(struct sim_device *d, const char *line, size_t len, in
 		if (!h->rom_bytes)
 			return error_reply(d, out, cap, 0x0D);
 		h->initialized = 1;
+		if (h->tool < 0) /* a wired tool: the next motion tool, in the host's PINIT order */
+			h->tool = d->next_tool++;
 		return text_reply(out, cap, "OKAY");
 	}
 	if (!strcmp(name, "PENA")) {
@@ -532,6 +546,22 @@ size_t sim_device_command(struct sim_device *d, const char *line, size_t len, in
 			return error_reply(d, out, cap, 0x0E);
 		h->enabled = 1;
 		return text_reply(out, cap, "OKAY");
+	}
+	if (!strcmp(name, "PHINF")) {
+		unsigned opt;
+		if (!d->initialized)
+			return error_reply(d, out, cap, 0x10);
+		if (plen != 6 || parse_hex(params + 2, 4, &opt) || !(h = handle_arg(d, params, plen, &hv)) || h->stale)
+			return plen != 6 ? error_reply(d, out, cap, 0x07) : error_reply(d, out, cap, 0x2B);
+		char b[128];
+		int k = 0;
+		if (opt & 0x0001) /* type 8, manufacturer 12, revision 3, serial 8, port status 2 */
+			k += sprintf(b + k, "%-8s%-12s%03d%08X%02X", "02000000", "ENDOCAL-SIM", 1,
+				     h->wired ? 0x3A1F0000u + (unsigned)h->wired : 0u,
+				     (h->initialized ? 0x10u : 0) | (h->enabled ? 0x20u : 0) | 0x01u);
+		if (opt & 0x0020) /* device 8, system (0 Polaris), wired 0 / wireless 1, port 2, channel 2 */
+			k += sprintf(b + k, "%08X0%c%02d00", 0u, h->wired ? '0' : '1', h->wired);
+		return ascii_reply(out, cap, b, (size_t)k);
 	}
 	if (!strcmp(name, "PDIS")) {
 		if (!setup_cmd_ok(d, &err))
