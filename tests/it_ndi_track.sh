@@ -104,11 +104,16 @@ read -r n bad missing notvalid mq mt < <(compare_traj "$first" 1e-4 0 0.005001)
 expect_eq "TX samples compared" "$n" 240
 expect_eq "TX samples beyond 4 / 2 decimals (max |dq| $mq, |dt| $mt mm)" "$bad" 0
 
-echo "== automatic TX for firmware with bad BX replies (>= 3 tools)"
+echo "== automatic TX for firmware with bad BX replies (>= 3 tools, when the link carries TX)"
+sim_start --firmware "AURORA Rev 007"
+track --rom "$WORK/rom0.rom" --rom "$WORK/rom1.rom" --rom "$WORK/rom2.rom" --frames 10 --baud 230400
+sim_stop
+expect_eq "3 tools on 'AURORA Rev 007' at 230400 baud" "$(kv "$WORK/track.cnt" mode)" TX
 sim_start --firmware "AURORA Rev 007"
 track --rom "$WORK/rom0.rom" --rom "$WORK/rom1.rom" --rom "$WORK/rom2.rom" --frames 10
 sim_stop
-expect_eq "3 tools on 'AURORA Rev 007'" "$(kv "$WORK/track.cnt" mode)" TX
+expect_eq "3 tools on 'AURORA Rev 007' at 115200 baud: TX would not fit a frame" "$(kv "$WORK/track.cnt" mode)" BX
+expect_eq "the reason logged" "$(grep -c 'TX with 3 tools takes 20.2 ms at 115200 baud' "$WORK/track.err")" 1
 sim_start --firmware "AURORA Rev 007"
 track --rom "$WORK/rom0.rom" --rom "$WORK/rom1.rom" --frames 10
 sim_stop

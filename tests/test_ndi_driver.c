@@ -685,11 +685,48 @@ static void test_comm_fallbacks(void **state)
 static void test_auto_tx_and_unexpected_reset(void **state)
 {
 	(void)state;
+	/* at 115200 a TX round trip with 3 tools (233 characters) takes 20.2 ms: BX kept */
+	assert_int_equal(ndi_driver_round_trip_wire_ns(NDI_TRACK_TX, 3, 115200), 20225694);
+	assert_int_equal(ndi_driver_round_trip_wire_ns(NDI_TRACK_BX, 3, 115200), 12934027);
+	assert_int_equal(ndi_driver_round_trip_wire_ns(NDI_TRACK_TX, 3, 0), 0);
 	setup_world(0, "AURORA Rev 008");
 	struct ndi_driver_config c = base_cfg(3);
 	assert_int_equal(start(&c), EC_OK);
 	run_until(M.now + 2500 * MS_);
+	assert_int_equal(ndi_driver_track_mode(&drv), NDI_TRACK_BX);
+	assert_true(frames[n_frames - 1].binary);
+	assert_int_equal(ndi_driver_counters(&drv)->frames_lost, 0);
+	ndi_driver_stop(&drv);
+	/* at 230400 it takes 10.1 ms, within 0.8 of a frame: TX, and no frame lost */
+	setup_world(0, "AURORA Rev 008");
+	c.baud = 230400;
+	n_frames = 0;
+	assert_int_equal(start(&c), EC_OK);
+	run_until(M.now + 2500 * MS_);
 	assert_int_equal(ndi_driver_track_mode(&drv), NDI_TRACK_TX);
+	assert_int_equal(ndi_driver_counters(&drv)->frames_lost, 0);
+	ndi_driver_stop(&drv);
+	/* TX forced at 115200 with 3 tools: the wire cannot keep up, frames are lost (and
+	 * counted as the link's: a reply takes more than half a period) */
+	setup_world(0, "AURORA Rev 008");
+	c.baud = 115200;
+	c.mode = NDI_TRACK_TX;
+	n_frames = 0;
+	assert_int_equal(start(&c), EC_OK);
+	run_until(M.now + 2500 * MS_);
+	const struct ndi_driver_counters *kk = ndi_driver_counters(&drv);
+	print_message("TX forced, 3 tools, 115200 baud: %llu frames, %llu lost (%llu while a reply took > P/2)\n",
+		      (unsigned long long)kk->frames, (unsigned long long)kk->frames_lost,
+		      (unsigned long long)kk->frames_lost_stalled);
+	assert_true(kk->frames_lost > 10); /* 20.2 ms a round trip for 16.7 ms frames: ~1 in 6 */
+	assert_int_equal(kk->frames_lost_stalled, kk->frames_lost);
+	ndi_driver_stop(&drv);
+	c.mode = NDI_TRACK_AUTO;
+	setup_world(0, "AURORA Rev 008");
+	c.baud = 230400;
+	n_frames = 0;
+	assert_int_equal(start(&c), EC_OK);
+	run_until(M.now + 2500 * MS_);
 	assert_false(frames[n_frames - 1].binary);
 	assert_int_equal(frames[n_frames - 1].n_tools, 3);
 	/* the device restarts by itself (power glitch): RESET unasked -> set up again */

@@ -53,8 +53,12 @@
  * ndi_driver_counters, ndi_driver_last_error).
  *
  * BX or TX: NDI_TRACK_AUTO uses BX except when the VER:0 reply's "Freeze Tag:" line
- * names a firmware in NDI_DRIVER_TX_FIRMWARE (known to return bad BX replies) and three
- * or more tools are loaded; then TX. NDI_TRACK_BX / NDI_TRACK_TX force one.
+ * names a firmware in NDI_DRIVER_TX_FIRMWARE (known to return bad BX replies), three
+ * or more tools are loaded, and the link carries TX at the frame rate (a request and
+ * its TX reply take at most NDI_DRIVER_LINK_SHARE of a frame period on the wire: at
+ * 115200 baud 3 tools take 20 ms, more than a 16.7 ms frame, so BX is kept and the
+ * reason logged; TCP always carries it); then TX. NDI_TRACK_BX / NDI_TRACK_TX force one
+ * (a forced TX the link cannot carry is logged: frames will be lost).
  *
  * Time: every time argument is CLOCK_MONOTONIC in ns (int64), read by the caller right
  * after poll() returns (ndi_driver_now_ns gives it). A frame carries
@@ -102,6 +106,9 @@
 /* Freeze Tags (after "Freeze Tag:", spaces trimmed) that get TX in NDI_TRACK_AUTO with
  * three or more tools, as reported for scikit-surgerynditracker. */
 #define NDI_DRIVER_TX_FIRMWARE {"AURORA Rev 007", "AURORA Rev 008"}
+/* Share of a frame period a tracking round trip may take on the wire for AUTO to pick
+ * TX (the rest: the device's turnaround and the host's scheduling). */
+#define NDI_DRIVER_LINK_SHARE 0.8
 
 enum ndi_track_mode {
 	NDI_TRACK_AUTO = 0,
@@ -363,6 +370,11 @@ enum ndi_track_mode ndi_driver_track_mode(const struct ndi_driver *d);
 /* The last failure as a sentence ("" when none) and its status (EC_OK when none). */
 const char *ndi_driver_last_error(const struct ndi_driver *d);
 int ndi_driver_last_status(const struct ndi_driver *d);
+
+/* Time on the wire (8N1: 10 bits a byte) of one tracking request and its reply (mode
+ * NDI_TRACK_BX or NDI_TRACK_TX) with n_tools valid tools at baud, ns: BX 12 + 8 + 1 +
+ * 42 n + 2 bytes, TX 12 + 2 + 70 n + 9 characters. 0 when baud <= 0 (no line: TCP). */
+int64_t ndi_driver_round_trip_wire_ns(enum ndi_track_mode mode, uint32_t n_tools, long baud);
 
 /* CLOCK_MONOTONIC now, ns. */
 int64_t ndi_driver_now_ns(void);

@@ -41,13 +41,40 @@ static int firmware_wants_tx(const char *fw)
 }
 
 
+int64_t ndi_driver_round_trip_wire_ns(enum ndi_track_mode mode, uint32_t n_tools, long baud)
+{
+	if (baud <= 0)
+		return 0;
+	/* request "BX:0801" + CRC + CR = 12; BX reply: header 6, count 1, per valid tool
+	 * handle + status + 32 + 8, system status 2, CRC 2; TX reply: count 2, per tool handle
+	 * 2 + transform 51 + port status 8 + frame 8 + LF, system status 4, CRC 4, CR */
+	int64_t bytes = 12 + (mode == NDI_TRACK_TX ? 2 + 70 * (int64_t)n_tools + 9 : 8 + 1 + 42 * (int64_t)n_tools + 2);
+	return bytes * 10 * 1000000000LL / baud;
+}
+
 void ndi_drv_enter_tracking(struct ndi_driver *d, int64_t now)
 {
 	ndi_drv_set_state(d, NDI_STATE_TRACKING);
-	if (d->cfg.mode == NDI_TRACK_BX || d->cfg.mode == NDI_TRACK_TX)
+	const uint32_t n_tools = ndi_driver_n_tools(d);
+	const long line_baud = d->port.ops->no_line ? 0 : d->port.baud;
+	const int64_t tx_ns = ndi_driver_round_trip_wire_ns(NDI_TRACK_TX, n_tools, line_baud);
+	const int tx_fits = (double)tx_ns <= NDI_DRIVER_LINK_SHARE * (double)d->cfg.frame_period_ns;
+	if (d->cfg.mode == NDI_TRACK_BX || d->cfg.mode == NDI_TRACK_TX) {
 		d->mode_active = d->cfg.mode;
-	else
-		d->mode_active = ndi_driver_n_tools(d) >= 3 && firmware_wants_tx(d->firmware) ? NDI_TRACK_TX : NDI_TRACK_BX;
+		if (d->cfg.mode == NDI_TRACK_TX && !tx_fits)
+			ndi_drv_log(d, "TX forced: a TX round trip with %u tool(s) takes %.1f ms at %ld baud, more than "
+				       "%.0f%% of a frame: frames will be lost",
+				    (unsigned)n_tools, (double)tx_ns / 1e6, line_baud, 100 * NDI_DRIVER_LINK_SHARE);
+	} else if (n_tools >= 3 && firmware_wants_tx(d->firmware)) {
+		d->mode_active = tx_fits ? NDI_TRACK_TX : NDI_TRACK_BX;
+		if (!tx_fits)
+			ndi_drv_log(d, "firmware '%s' is listed for TX, but TX with %u tools takes %.1f ms at %ld baud, "
+				       "more than %.0f%% of a frame: BX kept (a faster rate or TCP carries TX)",
+				    d->firmware, (unsigned)n_tools, (double)tx_ns / 1e6, line_baud,
+				    100 * NDI_DRIVER_LINK_SHARE);
+	} else {
+		d->mode_active = NDI_TRACK_BX;
+	}
 	d->session++;
 	d->have_frame = 0;
 	d->map_valid = 0;
