@@ -291,6 +291,89 @@ static void test_check_roundtrip_and_faults(void **state)
 	bus_close(&b);
 }
 
+static void fill_health(struct bus_tracker_health *m)
+{
+	memset(m, 0, sizeof *m);
+	m->utime = 1700000000000001;
+	m->t_mono_ns = 123456789;
+	bus_strcpy(m->state, sizeof m->state, "TRACKING");
+	bus_strcpy(m->transport, sizeof m->transport, "tcp");
+	bus_strcpy(m->port, sizeof m->port, "192.168.1.20:8765");
+	bus_strcpy(m->firmware, sizeof m->firmware, "024.001");
+	bus_strcpy(m->mode, sizeof m->mode, "BX");
+	m->baud = 0;
+	m->system_status = 0x0300;  /* diagnostic pending, temperature out of range */
+	m->frames = 3600;
+	m->n_bits = BUS_SYS_BITS;
+	for (int b = 0; b < BUS_SYS_BITS; b++)
+		m->sys_frames[b] = b * 7;
+	m->frames_lost = 1;
+	m->frames_lost_down = 22;
+	m->crc_errors = 3;
+	m->timeouts = 4;
+	m->reconnects = 5;
+	m->setups = 6;
+	m->n_tools = 2;
+	for (int i = 0; i < 2; i++) {
+		struct bus_tool_health *x = &m->tools[i];
+		snprintf(x->tool_id, sizeof x->tool_id, i ? "wired-01" : "scope");
+		x->handle = i + 1;
+		x->wired = i;
+		bus_strcpy(x->port, sizeof x->port, i ? "01" : "");
+		bus_strcpy(x->serial, sizeof x->serial, i ? "3A1F0001" : "");
+		x->state = i ? BUS_TOOL_MISSING : BUS_TOOL_VALID;
+		x->port_status = i ? 0x71 : 0x31;
+		x->valid = 3000 - i;
+		x->missing = 600 + i;
+		x->out_of_volume = 59 * i;
+		x->partially_in_volume = 2 * i;
+	}
+}
+
+/* ENDOCAL_TRACKER_HEALTH: round trip, every truncation refused with the output
+ * untouched, a tool count over the capacity refused at encoding. */
+static void test_health_roundtrip(void **state)
+{
+	(void)state;
+	static struct bus b;
+	assert_int_equal(bus_open(&b, "memq://"), EC_OK);
+	static struct rx r;
+	memset(&r, 0, sizeof r);
+	assert_int_equal(bus_subscribe(&b, BUS_CH_TRACKER_HEALTH, BUS_T_HEALTH, on_msg, &r), EC_OK);
+	static struct bus_tracker_health h, out;
+	fill_health(&h);
+	assert_int_equal(bus_publish_health(&b, BUS_CH_TRACKER_HEALTH, &h), EC_OK);
+	drain(&b);
+	assert_int_equal(r.calls, 1);
+	assert_int_equal(r.last_status, EC_OK);
+	assert_memory_equal(&r.last.health, &h, sizeof h);
+	bus_close(&b);
+
+	static uint8_t buf[BUS_MSG_MAX];
+	int n = encode(BUS_T_HEALTH, &h, buf, sizeof buf);
+	for (int len = 0; len < n; len++) {
+		memset(&out, GUARD, sizeof out);
+		assert_int_equal(bus_decode(BUS_T_HEALTH, buf, (uint32_t)len, &out), EC_EPROTO);
+		for (size_t k = 0; k < sizeof out; k++)
+			assert_int_equal(((uint8_t *)&out)[k], GUARD);
+	}
+	assert_int_equal(bus_decode(BUS_T_HEALTH, buf, (uint32_t)n, &out), EC_OK);
+	assert_memory_equal(&out, &h, sizeof h);
+	/* a status message is not a health message (fingerprint) */
+	static struct bus_status st;
+	fill_status(&st);
+	n = encode(BUS_T_STATUS, &st, buf, sizeof buf);
+	assert_int_equal(bus_decode(BUS_T_HEALTH, buf, (uint32_t)n, &out), EC_EPROTO);
+	h.n_tools = BUS_MAX_TOOLS + 1;
+	assert_int_equal(bus_encode(BUS_T_HEALTH, &h, buf, sizeof buf), EC_EARG);
+	h.n_tools = 1;
+	h.n_bits = BUS_SYS_BITS + 1;
+	assert_int_equal(bus_encode(BUS_T_HEALTH, &h, buf, sizeof buf), EC_EARG);
+	h.n_bits = 0;
+	memset(h.tools[0].serial, 'x', sizeof h.tools[0].serial); /* not terminated */
+	assert_int_equal(bus_encode(BUS_T_HEALTH, &h, buf, sizeof buf), EC_EARG);
+}
+
 static void test_truncation_at_every_offset(void **state)
 {
 	(void)state;
@@ -599,6 +682,7 @@ int main(void)
 		cmocka_unit_test(test_partial_decode_keeps_request_id),
 		cmocka_unit_test(test_argument_errors),
 		cmocka_unit_test(test_strcpy_truncates),
+		cmocka_unit_test(test_health_roundtrip),
 	};
 	return cmocka_run_group_tests(tests, NULL, NULL);
 }

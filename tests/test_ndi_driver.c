@@ -1163,6 +1163,46 @@ static void test_wired_tools(void **state)
 	ndi_driver_stop(&drv);
 }
 
+/* Health: system status bits counted per frame (temperature out of range for 0.5 s),
+ * per tool the out-of-volume samples (tool 1 for 0.5 s), reported MISSING. */
+static void test_health_counts(void **state)
+{
+	(void)state;
+	setup_world(0, NULL);
+	dev.fault.sys_at = 0.5;
+	dev.fault.sys_for = 0.5;
+	dev.fault.sys_bits = NDI_SYS_TEMPERATURE;
+	dev.fault.oov_at = 1.0;
+	dev.fault.oov_for = 0.5;
+	dev.fault.oov_tool = 1;
+	struct ndi_driver_config c = base_cfg(2);
+	assert_int_equal(start(&c), EC_OK);
+	run_until(M.now + 3000 * MS_);
+	const struct ndi_driver_health *h = ndi_driver_health(&drv);
+	const struct ndi_driver_counters *k = ndi_driver_counters(&drv);
+	assert_int_equal(k->frames_lost, 0);
+	assert_int_equal(h->frames, k->frames);
+	print_message("temperature bit in %llu frames, tool 1 out of volume in %llu, of %llu\n",
+		      (unsigned long long)h->sys_frames[9], (unsigned long long)h->tool[1].out_of_volume,
+		      (unsigned long long)h->frames);
+	assert_true(h->sys_frames[9] >= 29 && h->sys_frames[9] <= 31); /* 0.5 s at 60 Hz */
+	for (int b = 0; b < NDI_SYS_BITS; b++)
+		if (b != 9)
+			assert_int_equal(h->sys_frames[b], 0);
+	assert_int_equal(h->system_status, 0); /* the last reply: over */
+	assert_true(h->tool[1].out_of_volume >= 29 && h->tool[1].out_of_volume <= 31);
+	assert_int_equal(h->tool[1].missing, h->tool[1].out_of_volume);
+	assert_int_equal(h->tool[0].out_of_volume, 0);
+	assert_int_equal(h->tool[0].missing, 0);
+	assert_int_equal(h->tool[0].valid, h->frames);
+	assert_int_equal(h->tool[1].valid + h->tool[1].missing, h->frames);
+	assert_int_equal(h->tool[0].status, NDI_HANDLE_VALID);
+	assert_int_equal(h->tool[0].port_status, 0x31);
+	assert_int_equal(h->foreign_samples, 0);
+	assert_null(ndi_driver_health(NULL));
+	ndi_driver_stop(&drv);
+}
+
 int main(void)
 {
 	const struct CMUnitTest tests[] = {
@@ -1174,7 +1214,7 @@ int main(void)
 		cmocka_unit_test(test_feed_api),               cmocka_unit_test(test_short_writes),
 		cmocka_unit_test(test_frame_counter_jump),      cmocka_unit_test(test_noise_ends_quiet_wait),
 		cmocka_unit_test(test_late_reply_keeps_pairing), cmocka_unit_test(test_network_link),
-		cmocka_unit_test(test_wired_tools),
+		cmocka_unit_test(test_wired_tools),     cmocka_unit_test(test_health_counts),
 	};
 	return cmocka_run_group_tests(tests, group_setup, group_teardown);
 }

@@ -19,7 +19,8 @@
  * functions may be called concurrently on the same struct bus.
  *
  * Channels (DESIGN.md): ENDOCAL_TRACKER, _CAMERA, _PAIR, _STATUS (out, 1 Hz),
- * _COMMAND (in), _RESULT (out), _CHECK (out, per pair while a calibration is loaded).
+ * _TRACKER_HEALTH (out, 1 Hz), _COMMAND (in), _RESULT (out), _CHECK (out, per pair while a
+ * calibration is loaded).
  */
 #ifndef ENDOCAL_BUS_H
 #define ENDOCAL_BUS_H
@@ -35,6 +36,7 @@
 #define BUS_CH_COMMAND "ENDOCAL_COMMAND"
 #define BUS_CH_RESULT "ENDOCAL_RESULT"
 #define BUS_CH_CHECK "ENDOCAL_CHECK"
+#define BUS_CH_TRACKER_HEALTH "ENDOCAL_TRACKER_HEALTH"
 
 /* Default URL: multicast that never leaves the host (ttl=0). */
 #define BUS_DEFAULT_URL "udpm://239.255.76.67:7667?ttl=0"
@@ -44,6 +46,7 @@
 #define BUS_MAX_TOOLS 16    /* tools in one tracker frame */
 #define BUS_MAX_METRICS 16  /* named quality figures in one result */
 #define BUS_MAX_SUBS 16     /* subscriptions on one struct bus */
+#define BUS_SYS_BITS 16     /* system status bits counted in a tracker health message */
 #define BUS_MSG_MAX 16384   /* largest encoded message, bytes */
 #define BUS_QUEUE 1024      /* messages LCM keeps per subscription until handled (its default: 30) */
 
@@ -138,6 +141,37 @@ struct bus_status {
 	int has_result;
 };
 
+/* One tool of ENDOCAL_TRACKER_HEALTH (tool_health.lcm). */
+struct bus_tool_health {
+	char tool_id[BUS_ID_LEN];
+	int handle;
+	int wired;
+	char port[8];
+	char serial[16];
+	int state;                 /* enum bus_tool_state of the last sample, 0 none yet */
+	uint32_t port_status;
+	int64_t valid, missing, out_of_volume, partially_in_volume;
+};
+
+/* ENDOCAL_TRACKER_HEALTH, 1 Hz (tracker_health.lcm): the tracker's own health. */
+struct bus_tracker_health {
+	int64_t utime;
+	int64_t t_mono_ns;
+	char state[BUS_ID_LEN];
+	char transport[BUS_ID_LEN];
+	char port[BUS_ID_LEN * 4];
+	char firmware[BUS_ID_LEN];
+	char mode[8];
+	int32_t baud;
+	uint32_t system_status;
+	int64_t frames;
+	int n_bits;                /* 0..BUS_SYS_BITS */
+	int64_t sys_frames[BUS_SYS_BITS];
+	int64_t frames_lost, frames_lost_down, crc_errors, timeouts, reconnects, setups;
+	int n_tools;               /* 0..BUS_MAX_TOOLS */
+	struct bus_tool_health tools[BUS_MAX_TOOLS];
+};
+
 /* ENDOCAL_COMMAND: answered by a bus_result with the same request_id. */
 struct bus_command {
 	int64_t utime;
@@ -196,6 +230,7 @@ enum bus_type {
 	BUS_T_COMMAND,
 	BUS_T_RESULT,
 	BUS_T_CHECK,
+	BUS_T_HEALTH,
 };
 
 /*
@@ -217,6 +252,7 @@ union bus_any {
 	struct bus_command command;
 	struct bus_result result;
 	struct bus_check check;
+	struct bus_tracker_health health;
 };
 
 struct bus_sub {
@@ -275,6 +311,7 @@ int bus_publish_status(struct bus *b, const char *channel, const struct bus_stat
 int bus_publish_command(struct bus *b, const char *channel, const struct bus_command *m);
 int bus_publish_result(struct bus *b, const char *channel, const struct bus_result *m);
 int bus_publish_check(struct bus *b, const char *channel, const struct bus_check *m);
+int bus_publish_health(struct bus *b, const char *channel, const struct bus_tracker_health *m);
 
 /* Publishes data as it is, without encoding (replaying logs; tests of the daemon's
  * handling of malformed input). Returns EC_OK, EC_EARG (NULL, not open), EC_ECAPACITY

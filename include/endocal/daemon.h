@@ -189,6 +189,7 @@ struct daemon {
 	uint64_t rate_base[3];                 /* tracker frames, images, pairs at the last status */
 	float rate_hz[3];
 	struct bus_status status;              /* scratch for the 1 Hz message */
+	struct bus_tracker_health health;      /* scratch for ENDOCAL_TRACKER_HEALTH (1 Hz) */
 	struct bus_result answer;              /* scratch for answers */
 	struct bus_tracker_frame tf;           /* scratch for tracker frames */
 	struct calworker_result job_result;    /* scratch for a finished job */

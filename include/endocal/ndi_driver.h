@@ -237,6 +237,31 @@ struct ndi_driver_counters {
 	uint64_t bytes_out;
 };
 
+#define NDI_SYS_BITS 16 /* system status bits counted (NDI_SYS_*) */
+
+/* What the replies say of one tool since ndi_driver_init (by tool index). */
+struct ndi_tool_health {
+	uint8_t status;                 /* last sample: enum ndi_handle_status, 0 none yet */
+	uint32_t port_status;           /* last sample's NDI_PORT_* bits */
+	uint64_t valid, missing, disabled;  /* samples (one per new frame) */
+	uint64_t out_of_volume;         /* samples with NDI_PORT_OUT_OF_VOLUME */
+	uint64_t partially_in_volume;   /* samples with NDI_PORT_PARTIALLY_IN_VOLUME */
+};
+
+/* The tracker's health as its replies carry it, for the status a technician reads
+ * (why tracking degrades): counted per new frame, never reset while the driver lives. */
+struct ndi_driver_health {
+	uint16_t system_status;               /* NDI_SYS_* of the last tracking reply */
+	uint64_t frames;                      /* new frames seen */
+	uint64_t sys_frames[NDI_SYS_BITS];    /* of those, with system status bit i set
+	                                         (0x01 << i: sync error, too much IR, CRC,
+	                                         recoverable, hw failure, hw change, port
+	                                         occupied, unoccupied, diagnostic pending,
+	                                         temperature out of range, ...) */
+	struct ndi_tool_health tool[NDI_MAX_TOOLS];
+	uint64_t foreign_samples;             /* samples of handles that are not our tools */
+};
+
 /* The driver; the caller owns the storage. Members are private except through the
  * functions below. */
 struct ndi_driver {
@@ -302,6 +327,7 @@ struct ndi_driver {
 	struct ndi_frame queue[NDI_DRIVER_QUEUE];
 	uint32_t q_head, q_len;
 	struct ndi_driver_counters count;
+	struct ndi_driver_health health;
 	int last_status;               /* enum ec_status of the last failure, for status */
 	char last_error[NDI_DRIVER_LOG_MAX];
 };
@@ -360,6 +386,8 @@ enum ndi_driver_state ndi_driver_state(const struct ndi_driver *d);
 /* "PROBE", "TRACKING", ...; never NULL. */
 const char *ndi_driver_state_name(enum ndi_driver_state s);
 const struct ndi_driver_counters *ndi_driver_counters(const struct ndi_driver *d);
+/* System status bits and per-tool volume counts from the replies (NULL when d is). */
+const struct ndi_driver_health *ndi_driver_health(const struct ndi_driver *d);
 /* Freeze Tag of the firmware ("" until VER has answered). */
 const char *ndi_driver_firmware(const struct ndi_driver *d);
 /* Rate in use on the host side (9600 during set-up, the target once switched); 0 when

@@ -112,6 +112,8 @@ enum ndi_handle_status {
 #define NDI_SYS_HW_CHANGE 0x20u
 #define NDI_SYS_PORT_OCCUPIED 0x40u
 #define NDI_SYS_PORT_UNOCCUPIED 0x80u
+#define NDI_SYS_DIAG_PENDING 0x100u   /* a diagnostic is pending (ask SSTAT) */
+#define NDI_SYS_TEMPERATURE 0x200u    /* temperature out of range */
 
 /* One handle of a TX or BX reply. */
 struct ndi_handle_data {

@@ -32,6 +32,7 @@
 #include "endocal/endocal_result.h"
 #include "endocal/endocal_status.h"
 #include "endocal/endocal_tracker_frame.h"
+#include "endocal/endocal_tracker_health.h"
 
 /* our enums are the LCM constants, so the wire values cannot drift apart */
 _Static_assert(BUS_TOOL_VALID == ENDOCAL_TOOL_POSE_VALID && BUS_TOOL_MISSING == ENDOCAL_TOOL_POSE_MISSING &&
@@ -244,6 +245,63 @@ static int enc_check(const struct bus_check *m, void *buf, int cap)
 	return endocal_check_encode(buf, 0, cap, &e);
 }
 
+static int enc_health(const struct bus_tracker_health *m, void *buf, int cap)
+{
+	if (m->n_tools < 0 || m->n_tools > BUS_MAX_TOOLS || m->n_bits < 0 || m->n_bits > BUS_SYS_BITS)
+		return EC_EARG;
+	if (!terminated(m->state, sizeof m->state) || !terminated(m->transport, sizeof m->transport) ||
+	    !terminated(m->port, sizeof m->port) || !terminated(m->firmware, sizeof m->firmware) ||
+	    !terminated(m->mode, sizeof m->mode))
+		return EC_EARG;
+	endocal_tool_health tools[BUS_MAX_TOOLS];
+	for (int i = 0; i < m->n_tools; i++) {
+		const struct bus_tool_health *t = &m->tools[i];
+		if (!terminated(t->tool_id, sizeof t->tool_id) || !terminated(t->port, sizeof t->port) ||
+		    !terminated(t->serial, sizeof t->serial))
+			return EC_EARG;
+		tools[i] = (endocal_tool_health){
+			.tool_id = STR(t->tool_id),
+			.handle = (int16_t)t->handle,
+			.wired = (int8_t)(t->wired != 0),
+			.port = STR(t->port),
+			.serial = STR(t->serial),
+			.state = (int8_t)t->state,
+			.port_status = (int32_t)t->port_status,
+			.valid = t->valid,
+			.missing = t->missing,
+			.out_of_volume = t->out_of_volume,
+			.partially_in_volume = t->partially_in_volume,
+		};
+	}
+	int64_t bits[BUS_SYS_BITS];
+	memcpy(bits, m->sys_frames, sizeof bits);
+	endocal_tracker_health e = {
+		.utime = m->utime,
+		.t_mono_ns = m->t_mono_ns,
+		.state = STR(m->state),
+		.transport = STR(m->transport),
+		.port = STR(m->port),
+		.firmware = STR(m->firmware),
+		.mode = STR(m->mode),
+		.baud = m->baud,
+		.system_status = (int32_t)m->system_status,
+		.frames = m->frames,
+		.n_bits = (int16_t)m->n_bits,
+		.sys_frames = bits,
+		.frames_lost = m->frames_lost,
+		.frames_lost_down = m->frames_lost_down,
+		.crc_errors = m->crc_errors,
+		.timeouts = m->timeouts,
+		.reconnects = m->reconnects,
+		.setups = m->setups,
+		.n_tools = (int16_t)m->n_tools,
+		.tools = tools,
+	};
+	if (endocal_tracker_health_encoded_size(&e) > cap)
+		return EC_ECAPACITY;
+	return endocal_tracker_health_encode(buf, 0, cap, &e);
+}
+
 int bus_encode(enum bus_type type, const void *m, void *buf, int cap)
 {
 	if (!m || !buf || cap <= 0)
@@ -257,6 +315,7 @@ int bus_encode(enum bus_type type, const void *m, void *buf, int cap)
 	case BUS_T_COMMAND: n = enc_command(m, buf, cap); break;
 	case BUS_T_RESULT: n = enc_result(m, buf, cap); break;
 	case BUS_T_CHECK: n = enc_check(m, buf, cap); break;
+	case BUS_T_HEALTH: n = enc_health(m, buf, cap); break;
 	default: return EC_EARG;
 	}
 	/* the generated encoder returns -1 only when out of room, checked above */
@@ -506,6 +565,49 @@ static void dec_check(struct rd *r, struct bus_check *m)
 	rd_str(r, m->message, BUS_TEXT_LEN);
 }
 
+static void dec_health(struct rd *r, struct bus_tracker_health *m)
+{
+	rd_hash(r, __endocal_tracker_health_get_hash());
+	m->utime = rd_i64(r);
+	m->t_mono_ns = rd_i64(r);
+	rd_str(r, m->state, sizeof m->state);
+	rd_str(r, m->transport, sizeof m->transport);
+	rd_str(r, m->port, sizeof m->port);
+	rd_str(r, m->firmware, sizeof m->firmware);
+	rd_str(r, m->mode, sizeof m->mode);
+	m->baud = rd_i32(r);
+	m->system_status = (uint32_t)rd_i32(r);
+	m->frames = rd_i64(r);
+	int nb = rd_count16(r, BUS_SYS_BITS);
+	for (int i = 0; i < nb; i++)
+		m->sys_frames[i] = rd_i64(r);
+	if (!r->err)
+		m->n_bits = nb;
+	m->frames_lost = rd_i64(r);
+	m->frames_lost_down = rd_i64(r);
+	m->crc_errors = rd_i64(r);
+	m->timeouts = rd_i64(r);
+	m->reconnects = rd_i64(r);
+	m->setups = rd_i64(r);
+	int n = rd_count16(r, BUS_MAX_TOOLS);
+	for (int i = 0; i < n && !r->err; i++) {
+		struct bus_tool_health *t = &m->tools[i];
+		rd_str(r, t->tool_id, sizeof t->tool_id);
+		t->handle = rd_i16(r);
+		t->wired = rd_i8(r) != 0;
+		rd_str(r, t->port, sizeof t->port);
+		rd_str(r, t->serial, sizeof t->serial);
+		t->state = rd_i8(r);
+		t->port_status = (uint32_t)rd_i32(r);
+		t->valid = rd_i64(r);
+		t->missing = rd_i64(r);
+		t->out_of_volume = rd_i64(r);
+		t->partially_in_volume = rd_i64(r);
+		if (!r->err)
+			m->n_tools = i + 1;
+	}
+}
+
 /* Decodes into out (zeroed first); on a fault out keeps the fields read before it.
  * A field read after the fault reads as 0 (be() returns 0), so it stays zero. */
 static int decode_partial(enum bus_type type, const void *data, uint32_t size, union bus_any *out)
@@ -520,6 +622,7 @@ static int decode_partial(enum bus_type type, const void *data, uint32_t size, u
 	case BUS_T_COMMAND: dec_command(&r, &out->command); break;
 	case BUS_T_RESULT: dec_result(&r, &out->result); break;
 	case BUS_T_CHECK: dec_check(&r, &out->check); break;
+	case BUS_T_HEALTH: dec_health(&r, &out->health); break;
 	default: return EC_EARG;
 	}
 	if (!r.err && r.off != r.n)
@@ -537,6 +640,7 @@ static size_t type_size(enum bus_type type)
 	case BUS_T_COMMAND: return sizeof(struct bus_command);
 	case BUS_T_RESULT: return sizeof(struct bus_result);
 	case BUS_T_CHECK: return sizeof(struct bus_check);
+	case BUS_T_HEALTH: return sizeof(struct bus_tracker_health);
 	}
 	return 0;
 }
@@ -672,6 +776,11 @@ int bus_publish_result(struct bus *b, const char *channel, const struct bus_resu
 int bus_publish_check(struct bus *b, const char *channel, const struct bus_check *m)
 {
 	return publish(b, channel, BUS_T_CHECK, m);
+}
+
+int bus_publish_health(struct bus *b, const char *channel, const struct bus_tracker_health *m)
+{
+	return publish(b, channel, BUS_T_HEALTH, m);
 }
 
 int bus_publish_raw(struct bus *b, const char *channel, const void *data, uint32_t n)

@@ -120,6 +120,11 @@ const char *daemon_check_problem(const struct daemon *d);
 /* The sd_notify status line; ready: with READY=1, else only when it changed. */
 void daemon_notify_line(struct daemon *d, int ready);
 void daemon_publish_status(struct daemon *d, int64_t now);
+/* daemon_health.c: ENDOCAL_TRACKER_HEALTH, published with each status */
+void daemon_publish_tracker_health(struct daemon *d, int64_t now);
+/* The name of tool index `tool` (handle h) in messages: the ROM file stem, "wired-PORT"
+ * for a wired tool, "handle-HH" for a handle that is not ours. */
+void daemon_tool_id(const struct daemon *d, int32_t tool, unsigned h, char *out, size_t cap);
 /* The bus fd was ready (revents != 0): handled, or found broken. */
 void daemon_handle_bus(struct daemon *d, short revents, int64_t now);
 /* Recovery path (allocates): closes and reopens the bus, with back-off on failure. */

@@ -130,10 +130,7 @@ void daemon_handle_tracker_frame(struct daemon *d, const struct ndi_frame *f, in
 	for (uint32_t i = 0; i < f->n_tools && m->n_tools < BUS_MAX_TOOLS; i++) {
 		const struct ndi_tool_sample *s = &f->tool[i];
 		struct bus_tool *t = &m->tools[m->n_tools++];
-		if (s->tool >= 0 && (uint32_t)s->tool < d->cfg.n_tools)
-			bus_strcpy(t->tool_id, BUS_ID_LEN, d->tool_name[s->tool]);
-		else
-			set_text(t->tool_id, BUS_ID_LEN, "handle-%02X", s->handle);
+		daemon_tool_id(d, s->tool, s->handle, t->tool_id, BUS_ID_LEN);
 		t->handle = s->handle;
 		t->state = s->status;
 		t->T_tracker_from_tool = s->T_tracker_from_tool;

@@ -78,6 +78,7 @@ void daemon_publish_status(struct daemon *d, int64_t now)
 	s->has_result = d->have_result;
 	if (bus_publish_status(&d->bus, BUS_CH_STATUS, s) != EC_OK)
 		d->count.publish_errors++;
+	daemon_publish_tracker_health(d, now);
 }
 
 /* ---- a broken bus ---- */

@@ -380,6 +380,11 @@ const struct ndi_driver_counters *ndi_driver_counters(const struct ndi_driver *d
 	return d ? &d->count : NULL;
 }
 
+const struct ndi_driver_health *ndi_driver_health(const struct ndi_driver *d)
+{
+	return d ? &d->health : NULL;
+}
+
 const char *ndi_driver_firmware(const struct ndi_driver *d)
 {
 	return d ? d->firmware : "";

@@ -231,6 +231,38 @@ static void after_tracking_reply(struct ndi_driver *d, int64_t now, int64_t spac
 	d->deadline_ns = ndi_drv_drain_deadline_ns(d);
 }
 
+/* The health counts of a new frame: system status bits, per tool valid/missing and
+ * the volume bits of its port status. */
+static void note_health(struct ndi_driver *d, const struct ndi_frame *f)
+{
+	struct ndi_driver_health *h = &d->health;
+	h->system_status = f->system_status;
+	h->frames++;
+	for (int b = 0; b < NDI_SYS_BITS; b++)
+		if (f->system_status & (1u << b))
+			h->sys_frames[b]++;
+	for (uint32_t i = 0; i < f->n_tools; i++) {
+		const struct ndi_tool_sample *s = &f->tool[i];
+		if (s->tool < 0 || s->tool >= NDI_MAX_TOOLS) {
+			h->foreign_samples++;
+			continue;
+		}
+		struct ndi_tool_health *t = &h->tool[s->tool];
+		t->status = s->status;
+		t->port_status = s->port_status;
+		if (s->status == NDI_HANDLE_VALID)
+			t->valid++;
+		else if (s->status == NDI_HANDLE_MISSING)
+			t->missing++;
+		else
+			t->disabled++;
+		if (s->port_status & NDI_PORT_OUT_OF_VOLUME)
+			t->out_of_volume++;
+		if (s->port_status & NDI_PORT_PARTIALLY_IN_VOLUME)
+			t->partially_in_volume++;
+	}
+}
+
 /* A tracking reply: returns 1 when a new frame was queued. */
 int ndi_drv_on_tracking_reply(struct ndi_driver *d, const struct ndi_reply *r, int64_t now)
 {
@@ -322,6 +354,7 @@ int ndi_drv_on_tracking_reply(struct ndi_driver *d, const struct ndi_reply *r, i
 	}
 	if (r->system_status & NDI_SYS_TOO_MUCH_IR)
 		d->count.too_much_ir++;
+	note_health(d, &f);
 	queue_frame(d, &f);
 	after_tracking_reply(d, now, have_fn ? spacing : P);
 	return 1;

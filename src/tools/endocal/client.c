@@ -201,7 +201,8 @@ static const char *cal_word(int s)
 	return s >= 0 && s <= 4 ? w[s] : "?";
 }
 
-void client_print_status(const struct client *c, const struct bus_status *s, FILE *f)
+void client_print_status(const struct client *c, const struct bus_status *s, const struct bus_tracker_health *h,
+			 FILE *f)
 {
 	if (c->json) {
 		struct json_writer w;
@@ -229,6 +230,10 @@ void client_print_status(const struct client *c, const struct bus_status *s, FIL
 		json_kv_int(&w, "pairs_capacity", s->pairs_capacity);
 		json_kv_int(&w, "latency_ns", s->latency_ns);
 		json_kv_bool(&w, "has_result", s->has_result);
+		if (h) {
+			json_key(&w, "tracker_health");
+			client_health_json(&w, h);
+		}
 		json_end_object(&w);
 		json_finish(&w);
 		return;
@@ -245,6 +250,8 @@ void client_print_status(const struct client *c, const struct bus_status *s, FIL
 		s->has_result ? "" : " (none loaded)");
 	fprintf(f, "bus          %lld commands answered, %lld malformed messages\n", (long long)s->commands,
 		(long long)s->bus_decode_errors);
+	if (h)
+		client_health_text(f, h);
 }
 
 void client_close(struct client *c) { bus_close(&c->bus); }

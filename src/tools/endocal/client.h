@@ -43,8 +43,15 @@ int client_request(struct client *c, const char *cmd, struct bus_command *cmd_ms
  * status the command should have: 0 when result->status is EC_OK, else 1. */
 int client_print_result(const struct client *c, const char *cmd, const struct bus_result *r, FILE *f);
 
-/* Prints a status message (human-readable or JSON). */
-void client_print_status(const struct client *c, const struct bus_status *s, FILE *f);
+/* Prints a status message (human-readable or JSON), with the tracker's health when h
+ * is not NULL (ENDOCAL_TRACKER_HEALTH; a JSON member "tracker_health"). */
+void client_print_status(const struct client *c, const struct bus_status *s, const struct bus_tracker_health *h,
+			 FILE *f);
+
+struct json_writer;
+/* client_health.c: the tracker health as text lines, or as one JSON object (value). */
+void client_health_text(FILE *f, const struct bus_tracker_health *h);
+void client_health_json(struct json_writer *w, const struct bus_tracker_health *h);
 
 void client_close(struct client *c);
 

@@ -570,6 +570,7 @@ static void accept_client(struct sim *s, int64_t now)
 	s->reset_at_ns = 0;
 	s->baud_at_ns = 0;
 	sim_device_reset(&s->dev, now);
+	s->dev.motion_restart = 1; /* each connection replays the session from its start */
 	set_device_baud(s, 9600);
 	say(s, "client connected: device reset");
 	write_stats(s);
@@ -632,6 +633,9 @@ static void usage(FILE *f)
 		"  --seed N  --crc-rate P  --drop-rate P  --garbage-rate P  --split (2-4 writes per reply)\n"
 		"  --missing S:DUR[:TOOL]  --ir S:DUR  --stall S:MS  --hang S  --hangup S:MS\n"
 		"  --drop-conn S        tcp: close the client's connection at S\n"
+		"  --sys-bits S:DUR:MASK  system status |= MASK (hex: 100 diagnostic pending, 200\n"
+		"                       temperature out of range) for DUR s\n"
+		"  --out-of-volume S:DUR[:TOOL]  the tool (all without TOOL) MISSING, port status 0x40\n"
 		"  --late-reply-ms MS[@P]  a tracking reply (probability P, default 0.01; never two in\n"
 		"                       a row) held back MS ms; later commands wait behind it\n"
 		"  --quiet\n");
@@ -656,9 +660,10 @@ int main(int argc, char **argv)
 	s.dev.rate_hz = 60;
 	s.dev.firmware = "polaris-sim 001";
 	s.dev.fault.missing_tool = -1;
+	s.dev.fault.oov_tool = -1;
 	enum { O_LINK = 256, O_TTY, O_PID, O_STATS, O_FLOG, O_TRAJ, O_SESS, O_RATE, O_FSTART, O_FW, O_STALE,
 	       O_RESETMS, O_DUR, O_SEED, O_CRC, O_DROP, O_GARB, O_SPLIT, O_MISS, O_IR, O_STALL, O_HANG,
-	       O_HANGUP, O_QUIET, O_SLOG, O_CDELAY, O_LATE, O_TCP, O_DROPC, O_ACTIVE, O_HELP };
+	       O_HANGUP, O_QUIET, O_SLOG, O_CDELAY, O_LATE, O_TCP, O_DROPC, O_ACTIVE, O_SYSB, O_OOV, O_HELP };
 	static const struct option opts[] = {
 		{"link", 1, 0, O_LINK},         {"tty", 1, 0, O_TTY},         {"pidfile", 1, 0, O_PID},
 		{"stats", 1, 0, O_STATS},       {"frame-log", 1, 0, O_FLOG},  {"trajectory", 1, 0, O_TRAJ},
@@ -670,7 +675,7 @@ int main(int argc, char **argv)
 		{"hang", 1, 0, O_HANG},         {"hangup", 1, 0, O_HANGUP},   {"quiet", 0, 0, O_QUIET},
 		{"help", 0, 0, O_HELP},         {"send-log", 1, 0, O_SLOG},  {"comm-delay", 1, 0, O_CDELAY},
 		{"late-reply-ms", 1, 0, O_LATE}, {"tcp", 1, 0, O_TCP},        {"drop-conn", 1, 0, O_DROPC},
-		{"active", 1, 0, O_ACTIVE},
+		{"active", 1, 0, O_ACTIVE},     {"sys-bits", 1, 0, O_SYSB},   {"out-of-volume", 1, 0, O_OOV},
 		{0, 0, 0, 0},
 	};
 	int c;
@@ -682,6 +687,22 @@ int main(int argc, char **argv)
 		case O_LINK: s.link_path = optarg; break;
 		case O_TTY: s.tty_path = optarg; break;
 		case O_TCP: s.tcp_addr = optarg; break;
+		case O_OOV: bad = parse_window(optarg, &f->oov_at, &f->oov_for, &f->oov_tool); break;
+		case O_SYSB: {
+			const char *c2 = strrchr(optarg, ':');
+			char win[64];
+			size_t k = c2 ? (size_t)(c2 - optarg) : 0;
+			char *e = NULL;
+			bad = !c2 || k >= sizeof win;
+			if (!bad) {
+				memcpy(win, optarg, k);
+				win[k] = '\0';
+				f->sys_bits = (int)strtol(c2 + 1, &e, 16);
+				bad = parse_window(win, &f->sys_at, &f->sys_for, NULL) || !c2[1] || *e || f->sys_bits <= 0 ||
+				      f->sys_bits > 0xFFFF;
+			}
+			break;
+		}
 		case O_ACTIVE: bad = num(optarg, 0, 4, &dummy); s.dev.active = (int)dummy; break;
 		case O_DROPC: bad = num(optarg, 1e-3, 1e9, &s.drop_conn_at); break;
 		case O_PID: pidfile = optarg; break;

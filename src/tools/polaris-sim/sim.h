@@ -64,6 +64,8 @@ struct sim_faults {
 	double hang_at;
 	double hangup_at; int hangup_ms;
 	int late_ms; double late_rate;   /* --late-reply-ms MS[@P] */
+	double sys_at, sys_for; int sys_bits;                /* --sys-bits S:DUR:MASK */
+	double oov_at, oov_for; int oov_tool;                /* --out-of-volume S:DUR[:TOOL] */
 };
 
 struct sim_stats {
@@ -101,6 +103,7 @@ struct sim_device {
 	int64_t t_track0_ns;       /* first TSTART: origin of motion time and fault times */
 	int64_t t_tstart_ns;       /* latest TSTART */
 	int have_tracked;
+	int motion_restart;        /* the next TSTART restarts the motion at 0 (a new TCP client) */
 	int next_tool;
 	int last_tracking;         /* the last command answered was TX/BX with data */
 	uint32_t last_reply_frame;

@@ -9,7 +9,10 @@
  *
  * Frame clock: tick = floor((now - t_boot) * rate); frame = frame_base + tick (32-bit,
  * wraps). Motion time counts frame ticks since the first TSTART and continues across
- * resets, so tool poses are those of the trajectory at k / rate for tick k: exact rows.
+ * resets (breaks, power cycles: the tools go on moving), so tool poses are those of the
+ * trajectory at k / rate for tick k: exact rows. A new TCP client (motion_restart)
+ * starts the motion again at its first TSTART, as a new emulator process would: each
+ * connection replays the session from its start.
  */
 #include <math.h>
 #include <stdio.h>
@@ -155,6 +158,7 @@ struct sample {
 	int status;      /* NDI_HANDLE_* */
 	struct ec_pose T;
 	double rms;
+	uint32_t port;   /* port status: 0x31 (occupied, initialized, enabled), | 0x40 out of volume */
 };
 
 /* The tools' state now, faults applied. Returns the number of handles reported. */
@@ -164,10 +168,13 @@ static int collect(struct sim_device *d, int64_t now_ns, struct sample *s, uint1
 	const struct sim_faults *f = &d->fault;
 	int ir = f->ir_for > 0 && tt >= f->ir_at && tt < f->ir_at + f->ir_for;
 	int miss = f->missing_for > 0 && tt >= f->missing_at && tt < f->missing_at + f->missing_for;
+	int oov = f->oov_for > 0 && tt >= f->oov_at && tt < f->oov_at + f->oov_for;
 	int n = 0, any_missing_fault = 0;
 	*mt = motion_ticks(d, now_ns);
 	double tau = (double)*mt / d->rate_hz;
 	*sys = ir ? NDI_SYS_TOO_MUCH_IR : 0;
+	if (f->sys_for > 0 && tt >= f->sys_at && tt < f->sys_at + f->sys_for)
+		*sys |= (uint16_t)f->sys_bits;
 	for (int h = 1; h <= SIM_MAX_HANDLES; h++) {
 		struct sim_handle *sh = &d->h[h];
 		if (!sh->used || sh->stale || !sh->initialized)
@@ -176,8 +183,14 @@ static int collect(struct sim_device *d, int64_t now_ns, struct sample *s, uint1
 		x->handle = h;
 		x->rms = 0.1 + 0.01 * sh->tool;
 		x->T = ec_pose_identity();
+		x->port = 0x31;
 		if (!sh->enabled) {
 			x->status = NDI_HANDLE_DISABLED;
+			continue;
+		}
+		if (oov && (f->oov_tool < 0 || f->oov_tool == sh->tool)) {
+			x->status = NDI_HANDLE_MISSING; /* out of the measurement volume */
+			x->port |= NDI_PORT_OUT_OF_VOLUME;
 			continue;
 		}
 		if (ir || (miss && (f->missing_tool < 0 || f->missing_tool == sh->tool))) {
@@ -248,7 +261,7 @@ static size_t bx_reply(struct sim_device *d, int64_t now_ns, uint8_t *out, size_
 			rms = v[7];
 		}
 		if (x->status != NDI_HANDLE_DISABLED) {
-			put_le32(b + i, 0x31);
+			put_le32(b + i, x->port);
 			put_le32(b + i + 4, frame);
 			i += 8;
 		}
@@ -323,7 +336,7 @@ static size_t tx_reply(struct sim_device *d, int64_t now_ns, uint8_t *out, size_
 			k += put_dec(body + k, x->rms, 1e4, 5);
 			rms = (double)rounded(x->rms, 1e4) / 1e4;
 		}
-		k += sprintf(body + k, "%08X%08X\n", 0x31u, frame);
+		k += sprintf(body + k, "%08X%08X\n", (unsigned)x->port, frame);
 		log_sample(d, frame, mt, x, q, t, rms);
 	}
 	k += sprintf(body + k, "%04X", sys);
@@ -429,12 +442,17 @@ size_t sim_device_command(struct sim_device *d, const char *line, size_t len, in
 		d->tracking = 1;
 		d->st.tracking = 1;
 		d->t_tstart_ns = now_ns;
-		if (!d->have_tracked) {
+		int first = !d->have_tracked;
+		if (first) {
 			d->have_tracked = 1;
-			d->t_track0_ns = now_ns;
+			d->t_track0_ns = now_ns; /* the fault clock: first TSTART ever */
+			d->st.first_tracking_frame = sim_device_frame(d, now_ns);
+		}
+		if (first || d->motion_restart) {
+			/* motion time 0 at the first TSTART, and again after a new TCP client */
+			d->motion_restart = 0;
 			motion_origin = tick_of(d, now_ns);
 			motion_carry = 0;
-			d->st.first_tracking_frame = sim_device_frame(d, now_ns);
 		}
 		return text_reply(out, cap, "OKAY");
 	}
