@@ -759,6 +759,13 @@ static void test_init_errors(void **state)
 	assert_int_equal(ndi_driver_init(&drv, &c), EC_EARG);
 	assert_true(strstr(ndi_driver_last_error(&drv), "4800") != NULL);
 	c = base_cfg(1);
+	c.transport = &serial_tcp_ops;
+	c.port = "vega:99999";
+	assert_int_equal(ndi_driver_init(&drv, &c), EC_EARG);
+	assert_true(strstr(ndi_driver_last_error(&drv), "'vega:99999': not HOST[:PORT]") != NULL);
+	c.port = "192.168.1.20";
+	assert_int_equal(ndi_driver_init(&drv, &c), EC_OK);
+	c = base_cfg(1);
 	c.transport = &serial_tty_ops;
 	c.baud = 1228739;
 	assert_int_equal(ndi_driver_init(&drv, &c), EC_EARG);

@@ -334,7 +334,8 @@ struct ndi_driver {
 
 /* Validates cfg, copies it, reads each ROM file. No port is opened.
  * Returns EC_OK; EC_EARG (NULL, no port, n_roms > NDI_MAX_TOOLS, baud without COMM code,
- * baud not supported by the tty transport, negative timing); EC_ENOTFOUND (a ROM file
+ * baud not supported by the tty transport, a tcp port that is not HOST[:PORT], negative
+ * timing); EC_ENOTFOUND (a ROM file
  * missing), EC_ECAPACITY (a ROM larger than NDI_ROM_MAX), EC_EPARSE (an empty ROM),
  * EC_ESYS (a ROM unreadable). The file and reason are in ndi_driver_last_error. */
 int ndi_driver_init(struct ndi_driver *d, const struct ndi_driver_config *cfg);

@@ -167,6 +167,17 @@ int ndi_driver_init(struct ndi_driver *d, const struct ndi_driver_config *cfg)
 		ndi_drv_set_error(d, EC_EARG, "tracker baud %ld: not a Polaris COMM rate", d->cfg.baud);
 		return EC_EARG;
 	}
+	if (d->cfg.transport == &serial_tcp_ops) {
+		char host[SERIAL_PATH_MAX];
+		unsigned port;
+		if (serial_tcp_parse_address(d->port_path, host, sizeof host, &port) != EC_OK) {
+			ndi_drv_set_error(d, EC_EARG,
+					  "tracker port '%s': not HOST[:PORT] for the tcp transport (port 1..65535, "
+					  "default %d; [v6addr]:PORT for IPv6)",
+					  d->port_path, SERIAL_TCP_DEFAULT_PORT);
+			return EC_EARG;
+		}
+	}
 	if (d->cfg.transport == &serial_tty_ops && !serial_tty_baud_supported(d->cfg.baud)) {
 		ndi_drv_set_error(d, EC_EARG, "tracker baud %ld: not available on the tty transport", d->cfg.baud);
 		return EC_EARG;
