@@ -68,7 +68,7 @@ dm_wait '.tracker_health.reconnects >= 1 and .tracker_health.state == "TRACKING"
 dm_wait '.tracker_health.system_bit_frames.temperature_out_of_range > 0 and .tracker_health.tools[0].out_of_volume > 0' 20 ||
 	fail "tcp: health did not show the temperature bit and the out-of-volume tool: $(dm_status_json | jq -c .tracker_health)"
 h=$(dm_status_json | jq -c .tracker_health)
-echo "health: $(echo "$h" | jq -c '{state, transport, port, mode, baud, reconnects, frames_lost, frames_lost_down, temp: .system_bit_frames.temperature_out_of_range, tool0: .tools[0] | {tool_id, valid, missing, out_of_volume}}')"
+echo "health: $(echo "$h" | jq -c '{state, transport, port, mode, baud, reconnects, frames_lost, frames_lost_stalled, frames_lost_down, temp: .system_bit_frames.temperature_out_of_range, tool0: .tools[0] | {tool_id, valid, missing, out_of_volume}}')"
 # at most the frames of each window (2 s, 1 s at 60 Hz; fewer when the loaded machine
 # loses some), the out-of-volume samples MISSING
 echo "$h" | jq -e '.frames_lost_down > 0 and .baud == 0 and .tools[0].tool_id == "scope" and

@@ -308,6 +308,7 @@ static void fill_health(struct bus_tracker_health *m)
 	for (int b = 0; b < BUS_SYS_BITS; b++)
 		m->sys_frames[b] = b * 7;
 	m->frames_lost = 1;
+	m->frames_lost_stalled = 1;
 	m->frames_lost_down = 22;
 	m->crc_errors = 3;
 	m->timeouts = 4;

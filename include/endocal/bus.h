@@ -167,7 +167,7 @@ struct bus_tracker_health {
 	int64_t frames;
 	int n_bits;                /* 0..BUS_SYS_BITS */
 	int64_t sys_frames[BUS_SYS_BITS];
-	int64_t frames_lost, frames_lost_down, crc_errors, timeouts, reconnects, setups;
+	int64_t frames_lost, frames_lost_stalled, frames_lost_down, crc_errors, timeouts, reconnects, setups;
 	int n_tools;               /* 0..BUS_MAX_TOOLS */
 	struct bus_tool_health tools[BUS_MAX_TOOLS];
 };

@@ -289,6 +289,7 @@ static int enc_health(const struct bus_tracker_health *m, void *buf, int cap)
 		.n_bits = (int16_t)m->n_bits,
 		.sys_frames = bits,
 		.frames_lost = m->frames_lost,
+		.frames_lost_stalled = m->frames_lost_stalled,
 		.frames_lost_down = m->frames_lost_down,
 		.crc_errors = m->crc_errors,
 		.timeouts = m->timeouts,
@@ -584,6 +585,7 @@ static void dec_health(struct rd *r, struct bus_tracker_health *m)
 	if (!r->err)
 		m->n_bits = nb;
 	m->frames_lost = rd_i64(r);
+	m->frames_lost_stalled = rd_i64(r);
 	m->frames_lost_down = rd_i64(r);
 	m->crc_errors = rd_i64(r);
 	m->timeouts = rd_i64(r);

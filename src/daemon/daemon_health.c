@@ -45,6 +45,7 @@ void daemon_publish_tracker_health(struct daemon *d, int64_t now)
 	for (int b = 0; b < m->n_bits; b++)
 		m->sys_frames[b] = (int64_t)h->sys_frames[b];
 	m->frames_lost = (int64_t)c->frames_lost;
+	m->frames_lost_stalled = (int64_t)c->frames_lost_stalled;
 	m->frames_lost_down = (int64_t)c->frames_lost_down;
 	m->crc_errors = (int64_t)c->crc_errors;
 	m->timeouts = (int64_t)c->timeouts;

@@ -28,9 +28,10 @@ void client_health_text(FILE *f, const struct bus_tracker_health *h)
 		snprintf(rate, sizeof rate, ", %d baud", (int)h->baud);
 	fprintf(f, "tracker link %s, %s %s%s, %s, firmware '%s'\n", h->state, h->transport, h->port, rate,
 		h->mode[0] ? h->mode : "not tracking", h->firmware);
-	fprintf(f, "tracker seen %lld frames; lost %lld in tracking, %lld while down; %lld CRC errors, %lld timeouts, "
-		   "%lld reconnects, %lld set-ups\n",
-		(long long)h->frames, (long long)h->frames_lost, (long long)h->frames_lost_down, (long long)h->crc_errors,
+	fprintf(f, "tracker seen %lld frames; lost %lld in tracking (%lld of them while this host was late), %lld "
+		   "while down; %lld CRC errors, %lld timeouts, %lld reconnects, %lld set-ups\n",
+		(long long)h->frames, (long long)h->frames_lost, (long long)h->frames_lost_stalled,
+		(long long)h->frames_lost_down, (long long)h->crc_errors,
 		(long long)h->timeouts, (long long)h->reconnects, (long long)h->setups);
 	int any = 0;
 	for (int b = 0; b < h->n_bits; b++)
@@ -73,6 +74,7 @@ void client_health_json(struct json_writer *w, const struct bus_tracker_health *
 		json_kv_int(w, sys_bit_name[b], h->sys_frames[b]);
 	json_end_object(w);
 	json_kv_int(w, "frames_lost", h->frames_lost);
+	json_kv_int(w, "frames_lost_stalled", h->frames_lost_stalled);
 	json_kv_int(w, "frames_lost_down", h->frames_lost_down);
 	json_kv_int(w, "crc_errors", h->crc_errors);
 	json_kv_int(w, "timeouts", h->timeouts);
