@@ -1,7 +1,10 @@
 #!/usr/bin/env bash
 # it_calibrate.sh BUILD — `endocal calibrate` as a user runs it: a synthetic session
 # with its truth (text and --json output, the error within tolerance), the real viking
-# recording, and malformed input reported with file, line and field and exit status 1.
+# recording, malformed input reported with file, line and field and exit status 1, and
+# the acceptance gate: a good session is "accepted" (exit 0), a one-second session is
+# "below limits" with its reasons (exit 3, the result still printed), a roll-only
+# session (`synth --motion roll`) is degenerate (exit 1, the clear error as before).
 set -eu
 build=${1:?usage: it_calibrate.sh BUILD}
 bin=$build/bin/endocal
@@ -51,4 +54,25 @@ set -e
 [ $rc1 = 2 ] && grep -q -- '--method' "$tmp/e1" || fail "--method nope: exit $rc1"
 [ $rc2 = 2 ] && grep -q -- '--codebook' "$tmp/e2" || fail "--codebook 0: exit $rc2"
 [ $rc3 = 1 ] && grep -q 'missing.csv' "$tmp/e3" || fail "missing file: exit $rc3"
+# the acceptance gate
+jq -e '.verdict == "accepted" and .verdict_reasons == "" and .acceptance_limits.trans_mm == 1.5' "$tmp/out.json" >/dev/null ||
+	fail "verdict of a good session: $(jq -c '{verdict, verdict_reasons}' "$tmp/out.json")"
+grep -q '^verdict: accepted: predicted' "$tmp/out.txt" || fail "no verdict line in the text output"
+"$bin" synth --frames 30 --seed 3 --out "$tmp/short.csv" --truth "$tmp/short.json" >/dev/null || fail "synth short"
+set +e
+"$bin" calibrate "$tmp/short.csv" --json >"$tmp/short.out" 2>"$tmp/short.err"; rc4=$?
+"$bin" calibrate "$tmp/s.csv" --accept-rot 0.001 >"$tmp/tight.out" 2>"$tmp/tight.err"; rc5=$?
+"$bin" synth --frames 300 --seed 3 --motion roll --out "$tmp/roll.csv" --truth "$tmp/roll.json" >/dev/null
+"$bin" calibrate "$tmp/roll.csv" >"$tmp/roll.out" 2>"$tmp/roll.err"; rc6=$?
+"$bin" synth --frames 30 --motion spin --out "$tmp/x.csv" --truth "$tmp/x.json" 2>"$tmp/e7"; rc7=$?
+set -e
+[ $rc4 = 3 ] || fail "short session: exit $rc4, expected 3"
+jq -e '.verdict == "below limits" and (.verdict_reasons | test("predicted .* mm > 1.5 mm")) and .X' "$tmp/short.out" >/dev/null ||
+	fail "short session verdict: $(jq -c '{verdict, verdict_reasons}' "$tmp/short.out")"
+grep -q 'below the acceptance limits: predicted .*; collect more motions: ' "$tmp/short.err" || fail "short session message: $(cat "$tmp/short.err")"
+[ $rc5 = 3 ] && grep -q '^verdict: below the acceptance limits: predicted .* deg > 0.001 deg' "$tmp/tight.out" ||
+	fail "--accept-rot 0.001: exit $rc5: $(grep verdict "$tmp/tight.out")"
+[ $rc6 = 1 ] && grep -q 'EC_ENUMERIC' "$tmp/roll.err" || fail "roll session: exit $rc6: $(cat "$tmp/roll.err")"
+jq -e '.params.motion == "roll"' "$tmp/roll.json" >/dev/null || fail "roll truth has no params.motion"
+[ $rc7 = 2 ] && grep -q -- '--motion' "$tmp/e7" || fail "--motion spin: exit $rc7"
 echo "it_calibrate: ok"

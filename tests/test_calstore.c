@@ -241,6 +241,46 @@ static void test_grid_pose(void **state)
 	assert_int_equal(calstore_format(&r, text, sizeof text, &text_len), EC_ENUMERIC);
 }
 
+/* the acceptance verdict: written, read back, optional in older files, checked */
+static void test_acceptance_record(void **state)
+{
+	(void)state;
+	struct calstore_record r = record(3), got;
+	struct calstore_error err;
+	r.forced = 1;
+	snprintf(r.forced_reasons, sizeof r.forced_reasons, "predicted 2.1 mm > 1.5 mm");
+	assert_int_equal(calstore_format(&r, text, sizeof text, &text_len), EC_OK);
+	assert_non_null(strstr(text, "\"verdict\": \"forced\""));
+	assert_int_equal(calstore_parse(text, text_len, "f.json", &got, &err), EC_OK);
+	assert_int_equal(got.accept_known, 1);
+	assert_int_equal(got.forced, 1);
+	assert_string_equal(got.forced_reasons, "predicted 2.1 mm > 1.5 mm");
+
+	formatted(3);   /* not forced */
+	assert_non_null(strstr(text, "\"verdict\": \"accepted\""));
+	assert_null(strstr(text, "reasons"));
+	assert_int_equal(calstore_parse(text, text_len, "f.json", &got, &err), EC_OK);
+	assert_int_equal(got.accept_known, 1);
+	assert_int_equal(got.forced, 0);
+	assert_string_equal(got.forced_reasons, "");
+
+	/* a file saved before the gate: no acceptance member */
+	char *at = strstr(text, ",\n  \"acceptance\"");
+	assert_non_null(at);
+	strcpy(at, "\n}");
+	text_len = strlen(text);
+	assert_int_equal(calstore_parse(text, text_len, "f.json", &got, &err), EC_OK);
+	assert_int_equal(got.accept_known, 0);
+	assert_int_equal(got.forced, 0);
+
+	formatted(3);
+	edit("\"accepted\"", "\"maybe\"");
+	expect_parse_error(EC_EPARSE, "acceptance.verdict");
+	formatted(3);
+	edit("\"accepted\"", "\"forced\"");   /* forced without its reasons */
+	expect_parse_error(EC_ENOTFOUND, NULL);
+}
+
 static void test_format_errors(void **state)
 {
 	(void)state;
@@ -409,6 +449,7 @@ int main(void)
 		cmocka_unit_test(test_parse_errors),
 		cmocka_unit_test(test_format_errors),
 		cmocka_unit_test(test_grid_pose),
+		cmocka_unit_test(test_acceptance_record),
 		cmocka_unit_test_setup_teardown(test_save_and_load_system_errors, setup, teardown),
 		cmocka_unit_test_setup_teardown(test_failed_write_leaves_nothing, setup, teardown),
 		cmocka_unit_test_setup_teardown(test_sigkill_during_saves, setup, teardown),

@@ -5,7 +5,9 @@
  * saved; a degenerate session fails with its reason and saves nothing; the latency job
  * finds a known offset; a calibration with the time offset estimated from the raw logs
  * finds it within 1 ms and saves it with X; the eventfd is readable exactly while a
- * result waits.
+ * result waits; a result below the acceptance limits is refused with EC_EQUALITY and
+ * not saved (the previous file stays byte for byte), and saved marked as forced on
+ * request.
  */
 #include "ec_test.h"
 
@@ -332,9 +334,61 @@ static void test_arguments(void **state)
 	assert_int_equal(calworker_take(&w, NULL), EC_EARG);
 }
 
+static void read_file(const char *path, char *buf, size_t cap, size_t *len)
+{
+	FILE *f = fopen(path, "rb");
+	assert_non_null(f);
+	*len = fread(buf, 1, cap, f);
+	fclose(f);
+}
+
+static void test_acceptance_gate(void **state)
+{
+	(void)state;
+	char path[128], before[CALSTORE_MAX_BYTES], after[CALSTORE_MAX_BYTES];
+	size_t nb, na;
+	snprintf(path, sizeof path, "%s/%s", dir, CALSTORE_FILE);
+	calibrate_request(300, 3, 1);
+	assert_int_equal(calworker_submit(&w), EC_OK);
+	wait_result();
+	assert_int_equal(res.status, EC_OK);
+	assert_int_equal(res.verdict.kind, ACCEPT_OK);
+	read_file(path, before, sizeof before, &nb);
+
+	/* one second of motion: predicted 1.5 mm, above a limit of 1 mm */
+	struct calworker_request *q = calibrate_request(30, 3, 2);
+	q->limits.trans_mm = 1.0;
+	assert_int_equal(calworker_submit(&w), EC_OK);
+	wait_result();
+	assert_int_equal(res.status, EC_EQUALITY);
+	assert_int_equal(res.verdict.kind, ACCEPT_BELOW);
+	assert_non_null(strstr(res.message, "below the acceptance limits: predicted"));
+	assert_non_null(strstr(res.message, "not saved"));
+	assert_int_equal(res.save_status, EC_ENOTFOUND);
+	read_file(path, after, sizeof after, &na);
+	assert_int_equal(na, nb);
+	assert_memory_equal(after, before, nb);
+
+	/* forced: saved, and the file says so and why */
+	q = calibrate_request(30, 3, 3);
+	q->limits.trans_mm = 1.0;
+	q->force = 1;
+	assert_int_equal(calworker_submit(&w), EC_OK);
+	wait_result();
+	assert_int_equal(res.status, EC_OK);
+	assert_int_equal(res.save_status, EC_OK);
+	assert_non_null(strstr(res.message, "FORCED"));
+	struct calstore_record rec;
+	struct calstore_error err;
+	assert_int_equal(calstore_load(dir, CALSTORE_CURRENT, &rec, &err), EC_OK);
+	assert_int_equal(rec.forced, 1);
+	assert_non_null(strstr(rec.forced_reasons, "mm > 1 mm"));
+}
+
 int main(void)
 {
 	const struct CMUnitTest tests[] = {
+		cmocka_unit_test(test_acceptance_gate),
 		cmocka_unit_test(test_calibrate_saves),
 		cmocka_unit_test(test_cancel_is_not_saved),
 		cmocka_unit_test(test_cancel_stops_long_job),

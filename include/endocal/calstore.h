@@ -32,6 +32,10 @@
  *                         reference, check.h), written like q_wxyz/t_mm; optional: files
  *                         saved before it existed load with have_G = 0 (both keys or
  *                         neither; a G that is not a unit quaternion is refused)
+ *   acceptance.{verdict, reasons}  optional (older files have none): verdict "accepted",
+ *                         or "forced" when it was below the acceptance limits (accept.h)
+ *                         and saved on request (`endocal request calibrate --force`),
+ *                         with the reasons it was below them
  *
  * Not thread-hostile: no global state. Library code: nothing printed, errors come back
  * in struct calstore_error with the file and, for content errors, line/column/key.
@@ -49,6 +53,7 @@
 #define CALSTORE_FORMAT "endocal-handeye-1"
 #define CALSTORE_MAX_BYTES 8192   /* largest file written or accepted */
 #define CALSTORE_ID_LEN 64        /* method, tool_id, camera_id, software_version */
+#define CALSTORE_REASON_LEN 240   /* acceptance.reasons */
 
 struct calstore_quality {
 	double rot_rms_deg, trans_rms_mm;     /* residuals of A X = X B at X (solver inliers) */
@@ -70,6 +75,9 @@ struct calstore_record {
 	struct calstore_quality quality;
 	int have_G;                    /* 1: G below is saved (files before it: 0) */
 	struct ec_pose G;              /* T_tracker_from_grid, unit q, mm */
+	int accept_known;              /* 1: the file has an acceptance verdict (written by save) */
+	int forced;                    /* 1: saved below the acceptance limits, on request */
+	char forced_reasons[CALSTORE_REASON_LEN]; /* why it was below them ("" unless forced) */
 };
 
 struct calstore_error {

@@ -38,6 +38,7 @@
 #include <stdatomic.h>
 #include <stdint.h>
 
+#include "endocal/accept.h"
 #include "endocal/calib.h"
 #include "endocal/calstore.h"
 #include "endocal/motion.h"
@@ -64,6 +65,9 @@ struct calworker_request {
 	int estimate_offset;                  /* 1: calibrate the raw logs below (hand, eye) with
 						 the time offset estimated with X (timeoffset.h)
 						 instead of the pairs; sync.max_gap_ns used */
+	struct accept_limits limits;          /* the acceptance gate's (accept.h); a field left 0
+						 takes accept.h's default */
+	int force;                            /* 1: save even below the limits (recorded as forced) */
 	/* LATENCY (and CALIBRATE with estimate_offset) */
 	struct sync_config sync;              /* interpolation limits for the hand stream */
 	struct sync_latency_opts lat_opt;
@@ -75,11 +79,13 @@ struct calworker_request {
 struct calworker_result {
 	enum calworker_kind kind;
 	int64_t request_id;
-	int status;                    /* EC_OK, the job's failure, or EC_ESTATE when cancelled */
+	int status;                    /* EC_OK, the job's failure, EC_EQUALITY (below the acceptance
+					  limits, not saved), or EC_ESTATE when cancelled */
 	char message[CALWORKER_MSG_LEN];
 	double ms;                     /* wall time of the job */
 	/* CALIBRATE, status EC_OK */
-	struct calib_report report;
+	struct calib_report report;    /* also with EC_EQUALITY */
+	struct accept_verdict verdict; /* also with EC_EQUALITY */
 	struct calstore_record record; /* what was (or would have been) saved */
 	int save_status;               /* calstore_save's return (EC_OK: saved) */
 	char save_message[CALWORKER_MSG_LEN];

@@ -69,6 +69,7 @@ struct config {
 	uint32_t synth_session_frames;           /* synth.session_frames: frames of the `endocal synth` session */
 	double synth_session_rate_hz;            /* synth.session_rate_hz: its rate (it loops after frames/rate) */
 	double synth_noise;                      /* synth.noise: grey-level noise sigma of the render */
+	int synth_motion;                        /* synth.motion: enum synth_motion of the session */
 	int64_t synth_epoch_ns;                  /* synth.epoch_ns: CLOCK_MONOTONIC of session time 0;
 						    0: the first frame of each tracker session (polaris-sim
 						    plays its session from TSTART) */
@@ -95,10 +96,15 @@ struct config {
 	double sync_max_step_deg;                /* sync.max_step_deg: rotation between them above this: drop */
 	double sync_max_step_mm;                 /* sync.max_step_mm: translation between them above this: drop */
 	double collect_min_interval_ms;          /* collect.min_interval_ms: between collected pairs */
+	double collect_progress_hz;              /* collect.progress_hz: ENDOCAL_PROGRESS rate, 0 = off */
+	int collect_auto_stop;                   /* collect.auto_stop: 1 = stop once ready held 2 s */
 	/* calibration defaults (live) */
 	char calib_selection[16];                /* calib.selection: vq, temporal, all */
 	uint32_t calib_n_motions;                /* calib.n_motions: VQ codebook size */
 	double calib_theta_t_deg;                /* calib.theta_t_deg */
+	double calib_accept_rot_deg;             /* calib.accept_rot_deg: acceptance limits (accept.h) */
+	double calib_accept_trans_mm;            /* calib.accept_trans_mm */
+	double calib_accept_g_spread_mm;         /* calib.accept_g_spread_mm */
 	/* systemd */
 	double degraded_timeout_s;               /* startup.degraded_timeout_s: READY=1 anyway after this */
 };

@@ -18,6 +18,8 @@
  *   EC_ESTATE    the call is not valid in the object's current state
  *   EC_ENOTFOUND a named thing does not exist (file, key, tool)
  *   EC_EAGAIN    nothing to do yet; call again when the fd is readable
+ *   EC_EQUALITY  a result that was computed but falls short of the acceptance limits
+ *                (accept.h): numerically fine, not good enough to be used
  */
 #ifndef ENDOCAL_EC_H
 #define ENDOCAL_EC_H
@@ -35,6 +37,7 @@ enum ec_status {
 	EC_ESTATE = -9,
 	EC_ENOTFOUND = -10,
 	EC_EAGAIN = -11,
+	EC_EQUALITY = -12,
 };
 
 /* The sentence a user reads for a status code; never NULL (unknown codes included). */

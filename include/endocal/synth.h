@@ -16,6 +16,12 @@
  *     but never faster than SYNTH_ROLL_MAX_RATE_DEG_S (a hand), so sessions shorter than
  *     6 s turn less than a full circle. Relative motions of such a session reach 180
  *     degrees when it is long enough.
+ *   - Motion kinds (enum synth_motion): SYNTH_MOTION_HAND is the hand-held motion above;
+ *     SYNTH_MOTION_ROLL keeps the camera centre, the viewing tilt and azimuth and the
+ *     look-at point at their values of t = 0 and moves only the roll, so every relative
+ *     motion is a rotation about the optical axis (the shaft of a straight scope): a
+ *     one-axis session on which hand-eye calibration is degenerate (X's rotation about
+ *     that axis and its translation along it are not observable).
  *   - Frames: grid frame with the board in z = 0 and its z axis pointing away from the
  *     camera (OpenCV's chessboard convention: E = T_camera_from_grid has t.z > 0).
  *     Ground truth X = T_marker_from_camera is random: uniform random orientation,
@@ -91,9 +97,17 @@ struct synth_wave {
 	double phase_rad[SYNTH_N_WAVES + 1];
 };
 
+enum synth_motion { SYNTH_MOTION_HAND = 0, SYNTH_MOTION_ROLL = 1, SYNTH_N_MOTIONS };
+
+/* "hand", "roll"; "unknown" otherwise. */
+const char *synth_motion_name(enum synth_motion m);
+/* Returns EC_OK, or EC_EARG for an unknown name (*out untouched). */
+int synth_motion_parse(const char *name, enum synth_motion *out);
+
 /* The smooth trajectory of one session, and the constant transforms of its chain. */
 struct synth_trajectory {
 	double duration_s;
+	enum synth_motion motion;                  /* SYNTH_MOTION_HAND after init */
 	struct synth_wave dist, tilt, azimuth, roll, look_x, look_y;
 	double azimuth0_rad, azimuth_rate_rad_s;   /* azimuth = azimuth0 + rate t + wiggle */
 	double roll0_rad, roll_rate_rad_s;         /* |roll_rate| * duration >= 2 pi */
@@ -104,6 +118,10 @@ struct synth_trajectory {
 /* Builds a trajectory of duration_s seconds (> 0, finite) from seed: waves, X and G.
  * Returns EC_OK, or EC_EARG (NULL, duration not > 0 or not finite); *tr untouched then. */
 int synth_trajectory_init(struct synth_trajectory *tr, uint64_t seed, double duration_s);
+
+/* Sets the motion kind of tr (see above); the waves, X and G stay. Returns EC_OK, or
+ * EC_EARG (NULL, unknown kind). */
+int synth_trajectory_set_motion(struct synth_trajectory *tr, enum synth_motion motion);
 
 /* Noise-free poses at time t_s (seconds from the start; any finite t, also outside
  * [0, duration]): *T_camera_from_grid = E(t), *T_tracker_from_marker = H(t) = G E(t)^-1 X^-1.
@@ -122,6 +140,7 @@ struct synth_params {
 	double hand_noise_mm;       /* sigma per axis, >= 0 */
 	double outlier_fraction;    /* [0, 0.5]: fraction of frames with a misdetected board */
 	double time_offset_s;       /* hand sampled at t + this; |offset| <= 1 s */
+	enum synth_motion motion;   /* SYNTH_MOTION_HAND (default) or SYNTH_MOTION_ROLL */
 };
 
 /* The defaults above; n_frames 300, seed 1, no outliers, no time offset. */
@@ -139,7 +158,7 @@ struct synth_truth {
  * trajectory at t_i + time_offset_s plus hand noise. The trajectory is
  * synth_trajectory_init(seed, (n_frames - 1) / rate_hz); noise and outliers come from an
  * independent stream of the same seed, so sessions that differ only in noise share the
- * trajectory and truth. If traj is not NULL it receives the trajectory used.
+ * trajectory and truth (the motion kind is p->motion). If traj is not NULL it receives the trajectory used.
  * Returns EC_OK, or EC_EARG (NULL session or truth, a parameter out of its range or not
  * finite); nothing is written then. */
 int synth_generate(const struct synth_params *p, struct ec_session *out, struct synth_truth *truth,

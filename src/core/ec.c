@@ -18,6 +18,7 @@ static const struct {
 	{EC_ESTATE, "EC_ESTATE", "operation not valid in the current state"},
 	{EC_ENOTFOUND, "EC_ENOTFOUND", "not found"},
 	{EC_EAGAIN, "EC_EAGAIN", "nothing available yet, try again"},
+	{EC_EQUALITY, "EC_EQUALITY", "below the acceptance limits (the result is not used)"},
 };
 
 const char *ec_strerror(int status)

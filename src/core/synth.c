@@ -130,6 +130,31 @@ static double wave_eval(const struct synth_wave *w, double t)
 	return v;
 }
 
+static const char *const motion_names[SYNTH_N_MOTIONS] = {"hand", "roll"};
+
+const char *synth_motion_name(enum synth_motion m)
+{
+	return (unsigned)m < SYNTH_N_MOTIONS ? motion_names[m] : "unknown";
+}
+
+int synth_motion_parse(const char *name, enum synth_motion *out)
+{
+	for (int k = 0; name && k < SYNTH_N_MOTIONS; k++)
+		if (!strcmp(name, motion_names[k])) {
+			*out = (enum synth_motion)k;
+			return EC_OK;
+		}
+	return EC_EARG;
+}
+
+int synth_trajectory_set_motion(struct synth_trajectory *tr, enum synth_motion motion)
+{
+	if (!tr || (unsigned)motion >= SYNTH_N_MOTIONS)
+		return EC_EARG;
+	tr->motion = motion;
+	return EC_OK;
+}
+
 int synth_trajectory_init(struct synth_trajectory *tr, uint64_t seed, double duration_s)
 {
 	if (!tr || !isfinite(duration_s) || !(duration_s > 0))
@@ -138,6 +163,7 @@ int synth_trajectory_init(struct synth_trajectory *tr, uint64_t seed, double dur
 	struct synth_rng r;
 	synth_rng_seed(&r, seed);
 	t.duration_s = duration_s;
+	t.motion = SYNTH_MOTION_HAND;
 	wave_init(&t.dist, &r, duration_s);
 	wave_init(&t.tilt, &r, duration_s);
 	wave_init(&t.azimuth, &r, duration_s);
@@ -160,13 +186,15 @@ int synth_trajectory_init(struct synth_trajectory *tr, uint64_t seed, double dur
 }
 
 /* T_grid_from_camera at time t by the look-at construction (see the file comment). */
-static struct ec_pose grid_from_camera(const struct synth_trajectory *tr, double t)
+static struct ec_pose grid_from_camera(const struct synth_trajectory *tr, double t_s)
 {
+	/* a roll-only session: everything but the roll as at t = 0 */
+	double t = tr->motion == SYNTH_MOTION_ROLL ? 0.0 : t_s;
 	double half = 0.5 * (SYNTH_DIST_MAX_MM - SYNTH_DIST_MIN_MM);
 	double d = SYNTH_DIST_MIN_MM + half + half * wave_eval(&tr->dist, t);
 	double tilt = fabs(SYNTH_TILT_MAX_DEG * DEG * (0.5 + 0.5 * wave_eval(&tr->tilt, t)));
 	double az = tr->azimuth0_rad + tr->azimuth_rate_rad_s * t + SYNTH_WIGGLE_RAD * wave_eval(&tr->azimuth, t);
-	double roll = tr->roll0_rad + tr->roll_rate_rad_s * t + SYNTH_WIGGLE_RAD * wave_eval(&tr->roll, t);
+	double roll = tr->roll0_rad + tr->roll_rate_rad_s * t_s + SYNTH_WIGGLE_RAD * wave_eval(&tr->roll, t_s);
 	struct ec_vec3 look = ec_v3(0.5 * SYNTH_GRID_W_MM + SYNTH_GRID_WANDER_MM * wave_eval(&tr->look_x, t),
 				    0.5 * SYNTH_GRID_H_MM + SYNTH_GRID_WANDER_MM * wave_eval(&tr->look_y, t), 0);
 	/* from the look-at point towards the camera; the camera is on the grid's -z side */
@@ -267,7 +295,8 @@ int synth_params_check(const struct synth_params *p)
 	    p->rate_hz > 1000 || !finite_nonneg(p->eye_noise_deg) || !finite_nonneg(p->eye_noise_mm) ||
 	    !finite_nonneg(p->eye_noise_depth_mm) || !finite_nonneg(p->hand_noise_deg) ||
 	    !finite_nonneg(p->hand_noise_mm) || !finite_nonneg(p->outlier_fraction) ||
-	    p->outlier_fraction > 0.5 || !isfinite(p->time_offset_s) || fabs(p->time_offset_s) > 1.0)
+	    p->outlier_fraction > 0.5 || !isfinite(p->time_offset_s) || fabs(p->time_offset_s) > 1.0 ||
+	    (unsigned)p->motion >= SYNTH_N_MOTIONS)
 		return EC_EARG;
 	return EC_OK;
 }
@@ -280,6 +309,8 @@ int synth_generate(const struct synth_params *p, struct ec_session *out, struct 
 
 	struct synth_trajectory tr;
 	int rc = synth_trajectory_init(&tr, p->seed, (p->n_frames - 1) / p->rate_hz);
+	if (rc == EC_OK)
+		rc = synth_trajectory_set_motion(&tr, p->motion);
 	if (rc != EC_OK)
 		return rc;
 	struct synth_rng r;

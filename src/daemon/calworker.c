@@ -132,6 +132,33 @@ static void do_calibrate(struct calworker *w)
 	else
 		snprintf(r->message, sizeof r->message, "calibrated on %u pairs, %u motions in %.0f ms", p->frames,
 			 p->motions_used, p->total_ms);
+	/* the acceptance gate: a result below the limits is not saved unless forced */
+	struct accept_limits lim;
+	accept_limits_default(&lim);
+	if (q->limits.rot_deg != 0)
+		lim.rot_deg = q->limits.rot_deg;
+	if (q->limits.trans_mm != 0)
+		lim.trans_mm = q->limits.trans_mm;
+	if (q->limits.g_spread_mm != 0)
+		lim.g_spread_mm = q->limits.g_spread_mm;
+	if (accept_judge_session(&q->session, q->opt.theta_t_rad, p, &lim, &r->verdict) != EC_OK) {
+		r->status = EC_EARG;
+		snprintf(r->message, sizeof r->message, "calibration not judged: invalid acceptance limits");
+		return;
+	}
+	if (r->verdict.kind != ACCEPT_OK) {
+		if (!q->force) {
+			r->status = EC_EQUALITY;
+			snprintf(r->message, sizeof r->message, "%s (%u pairs; not saved)", r->verdict.message, p->frames);
+			return;
+		}
+		c->forced = 1;
+		copy_str(c->forced_reasons, sizeof c->forced_reasons,
+			 r->verdict.reasons[0] ? r->verdict.reasons : r->verdict.message);
+		size_t n = strlen(r->message);
+		snprintf(r->message + n, sizeof r->message - n, "; FORCED below the acceptance limits: %s",
+			 c->forced_reasons);
+	}
 	/* past this point a cancel comes too late: the result is being saved */
 	pthread_mutex_lock(&w->mu);
 	int cancelled = w->cancelled;

@@ -8,6 +8,7 @@
  * when the whole operation succeeded.
  */
 #include "endocal/config.h"
+#include "endocal/accept.h"
 #include "endocal/bus.h"
 #include "endocal/ec.h"
 #include "endocal/ndi_proto.h"
@@ -52,6 +53,8 @@ static const char *const camera_sources[] = {"v4l2", "synthetic", "replay", NULL
 static const char *const tracker_modes[] = {"auto", "bx", "tx", NULL};
 static const char *const transports[] = {"serialport", "tty", "tcp", NULL};
 static const char *const selections[] = {"vq", "temporal", "all", NULL};
+static const char *const off_on[] = {"off", "on", NULL};
+static const char *const synth_motions[] = {"hand", "roll", NULL};   /* enum synth_motion */
 
 #define F(field) offsetof(struct config, field), sizeof(((struct config *)0)->field)
 
@@ -89,6 +92,8 @@ static const struct key keys[] = {
 	 "frames of the endocal synth session that polaris-sim plays"},
 	{"synth.session_rate_hz", K_DBL, F(synth_session_rate_hz), 0.1, 1000, NULL, 0, "rate of that session"},
 	{"synth.noise", K_DBL, F(synth_noise), 0, 50, NULL, 0, "grey-level noise of the rendered images"},
+	{"synth.motion", K_CHOICE, F(synth_motion), 0, 0, synth_motions, 0,
+	 "hand (the default hand-held session) or roll (every rotation about the shaft)"},
 	{"synth.epoch_ns", K_I64, F(synth_epoch_ns), 0, 9.2e18, NULL, 0,
 	 "CLOCK_MONOTONIC ns of session time 0 (0: first frame of each tracker session)"},
 	{"synth.stall_at_s", K_DBL, F(synth_stall_at_s), 0, 86400, NULL, 0,
@@ -121,11 +126,21 @@ static const struct key keys[] = {
 	 "translation between those frames above this: too fast, pair dropped"},
 	{"collect.min_interval_ms", K_DBL, F(collect_min_interval_ms), 0, 60000, NULL, 1,
 	 "least time between two collected pairs"},
+	{"collect.progress_hz", K_DBL, F(collect_progress_hz), 0, 10, NULL, 1,
+	 "ENDOCAL_PROGRESS estimates per second while collecting, 0 = off"},
+	{"collect.auto_stop", K_CHOICE, F(collect_auto_stop), 0, 0, off_on, 1,
+	 "on: the collection stops once the progress has been ready for 2 s"},
 	{"calib.selection", K_STR, F(calib_selection), 0, 0, selections, 1, "vq, temporal or all"},
 	/* the daemon refuses a calibrate beyond the VQ's codebook capacity: refuse it here, at
 	 * start-up, rather than on every request that takes the default */
 	{"calib.n_motions", K_U32, F(calib_n_motions), 2, VQ_MAX_CODEBOOK, NULL, 1, "motions selected by VQ"},
 	{"calib.theta_t_deg", K_DBL, F(calib_theta_t_deg), 0, 89, NULL, 1, "pre-selection angle threshold"},
+	{"calib.accept_rot_deg", K_DBL, F(calib_accept_rot_deg), 0.001, 180, NULL, 1,
+	 "acceptance limit: predicted rotation error of X, deg"},
+	{"calib.accept_trans_mm", K_DBL, F(calib_accept_trans_mm), 0.001, 1000, NULL, 1,
+	 "acceptance limit: predicted translation error of X, mm"},
+	{"calib.accept_g_spread_mm", K_DBL, F(calib_accept_g_spread_mm), 0.001, 1000, NULL, 1,
+	 "acceptance limit: RMS spread of G_i = H_i X E_i, mm"},
 	{"startup.degraded_timeout_s", K_DBL, F(degraded_timeout_s), 0, 3600, NULL, 0,
 	 "READY=1 after this even if tracker or camera are not up"},
 };
@@ -170,9 +185,14 @@ void config_defaults(struct config *c)
 	c->sync_max_step_deg = 5;
 	c->sync_max_step_mm = 15;
 	c->collect_min_interval_ms = 0;
+	c->collect_progress_hz = 1;
+	c->collect_auto_stop = 0;
 	bus_strcpy(c->calib_selection, sizeof c->calib_selection, "vq");
 	c->calib_n_motions = 500;
 	c->calib_theta_t_deg = 15;
+	c->calib_accept_rot_deg = ACCEPT_DEFAULT_ROT_DEG;
+	c->calib_accept_trans_mm = ACCEPT_DEFAULT_TRANS_MM;
+	c->calib_accept_g_spread_mm = ACCEPT_DEFAULT_G_SPREAD_MM;
 	c->degraded_timeout_s = 20;
 	c->check_max_overlay_mm = 2.0;
 	c->check_max_rot_deg = 3.0;

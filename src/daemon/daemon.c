@@ -123,6 +123,11 @@ static void reload(struct daemon *d)
 		d->cfg.check_recheck_max_s = fresh.check_recheck_max_s;
 		d->cfg.check_recheck_min_rot_deg = fresh.check_recheck_min_rot_deg;
 		daemon_check_reload(d);
+		d->cfg.calib_accept_rot_deg = fresh.calib_accept_rot_deg;
+		d->cfg.calib_accept_trans_mm = fresh.calib_accept_trans_mm;
+		d->cfg.calib_accept_g_spread_mm = fresh.calib_accept_g_spread_mm;
+		d->cfg.collect_progress_hz = fresh.collect_progress_hz;
+		d->cfg.collect_auto_stop = fresh.collect_auto_stop;
 		struct sync_config sc = sync_cfg_of(&d->cfg);
 		sync_set_config(&d->sync, &sc);
 		daemon_log(d, "endocald: configuration reloaded (latency %.2f ms)%s%s%s", d->cfg.latency_ms,
@@ -282,6 +287,8 @@ static int init(struct daemon *d, const struct config *cfg, char *err, size_t er
 	if (cfg->camera_source == CONFIG_CAMERA_SYNTHETIC) {
 		double dur = (double)(cfg->synth_session_frames - 1) / cfg->synth_session_rate_hz;
 		rc = synth_trajectory_init(&d->traj, cfg->synth_seed, dur);
+		if (rc == EC_OK)
+			rc = synth_trajectory_set_motion(&d->traj, (enum synth_motion)cfg->synth_motion);
 		if (rc != EC_OK) {
 			set_text(err, err_len, "synthetic session: seed/frames/rate refused");
 			return rc;

@@ -14,7 +14,7 @@
 #include <string.h>
 
 /* the bus_command_flag bits cmd_calibrate acts on; others are refused (EC_EARG) */
-#define CALIBRATE_FLAGS_KNOWN BUS_FLAG_ESTIMATE_OFFSET
+#define CALIBRATE_FLAGS_KNOWN (BUS_FLAG_ESTIMATE_OFFSET | BUS_FLAG_FORCE)
 
 /* ---- publishing ---- */
 
@@ -113,6 +113,7 @@ static void result_of_record(struct bus_result *r, const struct calstore_record 
 	add_metric(r, "rel_trans_pct", c->quality.rel_trans_pct);
 	add_metric(r, "rel_quat_norm", c->quality.rel_quat_norm);
 	add_metric(r, "cond", c->quality.cond);
+	add_metric(r, "forced", c->forced);
 }
 
 /* ---- commands ---- */
@@ -195,6 +196,9 @@ static void cmd_calibrate(struct daemon *d, const struct bus_command *c)
 		memcpy(q->hand, d->hand_log, d->n_hand * sizeof d->hand_log[0]);
 		memcpy(q->eye, d->eye_log, d->n_eye * sizeof d->eye_log[0]);
 	}
+	q->limits = (struct accept_limits){d->cfg.calib_accept_rot_deg, d->cfg.calib_accept_trans_mm,
+					   d->cfg.calib_accept_g_spread_mm};
+	q->force = (c->flags & BUS_FLAG_FORCE) != 0;
 	if (calworker_submit(&d->cal) != EC_OK) {
 		answer(d, c->request_id, c->verb, EC_ESTATE, "calibrate: the worker refused the job");
 		return;
@@ -202,8 +206,8 @@ static void cmd_calibrate(struct daemon *d, const struct bus_command *c)
 	d->job_request_id = c->request_id;
 	d->job_verb = c->verb;
 	d->calib_state = BUS_CAL_RUNNING;
-	set_text(d->calib_message, sizeof d->calib_message, "calibrating on %u pairs (%s, %u motions)",
-		 d->collection.n, calib_select_name(s), n_motions);
+	set_text(d->calib_message, sizeof d->calib_message, "calibrating on %u pairs (%s, %u motions%s)",
+		 d->collection.n, calib_select_name(s), n_motions, q->force ? ", forced" : "");
 	daemon_log(d, "endocald: %s", d->calib_message);
 	/* answered when the job ends */
 }
@@ -339,6 +343,35 @@ void daemon_handle_job(struct daemon *d)
 			      repaired);
 		return;
 	}
+	if (r->status == EC_EQUALITY) {
+		/* below the acceptance limits: not saved, not announced; the calibration in
+		 * force (d->last) stays */
+		set_text(d->calib_message, sizeof d->calib_message, "%.160s%s", r->message,
+			 d->have_result ? "; the previous calibration stays in force" : "");
+		d->calib_state = BUS_CAL_FAILED;
+		daemon_log(d, "endocald: %s", d->calib_message);
+		struct bus_result *m = &d->answer;
+		memset(m, 0, sizeof *m);
+		m->utime = bus_utime_now();
+		m->request_id = r->request_id;
+		m->verb = BUS_CMD_CALIBRATE;
+		m->status = EC_EQUALITY;
+		bus_strcpy(m->status_name, BUS_ID_LEN, ec_name(EC_EQUALITY));
+		bus_strcpy(m->message, sizeof m->message, r->message);
+		m->latency_ns = d->sync.cfg.latency_ns;
+		m->pairs_used = (int32_t)r->report.frames;
+		m->motions_total = (int32_t)r->report.build.kept;
+		m->motions_used = (int32_t)r->report.motions_used;
+		m->calib_ms = r->report.total_ms;
+		add_metric(m, "predicted_rot_err_deg", r->verdict.rot_deg);
+		add_metric(m, "predicted_trans_err_mm", r->verdict.trans_mm);
+		add_metric(m, "g_trans_rms_mm", r->verdict.g_spread_mm);
+		add_metric(m, "accept_rot_deg", r->verdict.limits.rot_deg);
+		add_metric(m, "accept_trans_mm", r->verdict.limits.trans_mm);
+		add_metric(m, "accept_g_spread_mm", r->verdict.limits.g_spread_mm);
+		answer_send(d);
+		return;
+	}
 	if (r->status != EC_OK) {
 		d->calib_state = BUS_CAL_FAILED;
 		bus_strcpy(d->calib_message, sizeof d->calib_message, r->message);
@@ -356,6 +389,8 @@ void daemon_handle_job(struct daemon *d)
 	add_metric(m, "motions_candidate", r->report.motions_candidate);
 	add_metric(m, "gate_kept", r->report.gated ? r->report.gate.kept : NAN);
 	add_metric(m, "job_ms", r->ms);
+	add_metric(m, "predicted_rot_err_deg", r->verdict.rot_deg);
+	add_metric(m, "predicted_trans_err_mm", r->verdict.trans_mm);
 	if (r->save_status == EC_OK) {
 		m->status = EC_OK;
 		set_text(m->message, sizeof m->message, "%s; saved in %s/%s", r->message, d->cfg.state_dir,
@@ -397,8 +432,9 @@ void daemon_load_last_result(struct daemon *d)
 	result_of_record(&d->last, &rec);
 	d->last.status = EC_OK;
 	bus_strcpy(d->last.status_name, BUS_ID_LEN, ec_name(EC_OK));
-	set_text(d->last.message, sizeof d->last.message, "loaded from %s/%s (saved by endocal %s)", d->cfg.state_dir,
-		 CALSTORE_FILE, rec.software_version);
+	set_text(d->last.message, sizeof d->last.message, "loaded from %s/%s (saved by endocal %s)%s%.120s",
+		 d->cfg.state_dir, CALSTORE_FILE, rec.software_version,
+		 rec.forced ? "; FORCED below the acceptance limits: " : "", rec.forced ? rec.forced_reasons : "");
 	d->last.utime = bus_utime_now();
 	d->have_result = 1;
 	d->calib_state = BUS_CAL_DONE;

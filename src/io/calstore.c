@@ -62,7 +62,8 @@ int calstore_format(const struct calstore_record *rec, char *buf, size_t cap, si
 {
 	if (!rec || !buf || cap == 0 || !len)
 		return EC_EARG;
-	if (!terminated(rec->method) || !terminated(rec->tool_id) || !terminated(rec->camera_id))
+	if (!terminated(rec->method) || !terminated(rec->tool_id) || !terminated(rec->camera_id) ||
+	    memchr(rec->forced_reasons, '\0', sizeof rec->forced_reasons) == NULL)
 		return EC_EARG;
 	if (!ec_pose_is_finite(rec->X) || fabs(qnorm(rec->X.q) - 1) > UNIT_TOL || !quality_finite(&rec->quality))
 		return EC_ENUMERIC;
@@ -127,6 +128,12 @@ int calstore_format(const struct calstore_record *rec, char *buf, size_t cap, si
 		json_key(&w, "grid_t_mm");
 		json_number_array(&w, gt, 3);
 	}
+	json_key(&w, "acceptance");
+	json_begin_object(&w);
+	json_kv_string(&w, "verdict", rec->forced ? "forced" : "accepted");
+	if (rec->forced)
+		json_kv_string(&w, "reasons", rec->forced_reasons);
+	json_end_object(&w);
 	json_end_object(&w);
 	int rc = json_finish(&w);
 	if (rc != EC_OK)
@@ -318,6 +325,21 @@ int calstore_parse(const char *text, size_t len, const char *name, struct calsto
 	r.quality.cond = get_num(&p, "quality.cond");
 	r.quality.calib_ms = get_num(&p, "quality.calib_ms");
 	get_grid(&p, &r);
+	if (!p.rc) {   /* optional: files saved before the acceptance gate have none */
+		char verdict[CALSTORE_ID_LEN];
+		rc = json_get_string(text, len, "acceptance.verdict", verdict, sizeof verdict, &je);
+		if (rc == EC_OK) {
+			r.accept_known = 1;
+			if (!strcmp(verdict, "forced")) {
+				r.forced = 1;
+				get_str(&p, "acceptance.reasons", r.forced_reasons, sizeof r.forced_reasons);
+			} else if (strcmp(verdict, "accepted") != 0) {
+				fail_key(&p, EC_EPARSE, "acceptance.verdict", "expected \"accepted\" or \"forced\"");
+			}
+		} else if (rc != EC_ENOTFOUND) {
+			fail_json(&p, rc, &je);
+		}
+	}
 	if (p.rc)
 		return p.rc;
 	*out = r;

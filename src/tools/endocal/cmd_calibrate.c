@@ -13,6 +13,9 @@
  * used, singular values, timings and quality; --json prints one JSON object instead.
  * Nothing is computed until the whole input has been read and checked; a malformed
  * file is reported with its line and field, and the exit status is 1.
+ * The acceptance gate (accept.h, the daemon's) judges the result: "verdict: ..." (JSON:
+ * "verdict", "verdict_reasons", "verdict_message"); below the limits the exit status is
+ * 3 (the result is printed all the same).
  */
 #include <errno.h>
 #include <getopt.h>
@@ -23,6 +26,7 @@
 
 #include "calibrate_streams.h"
 #include "cli.h"
+#include "endocal/accept.h"
 #include "endocal/bus.h"
 #include "endocal/calib.h"
 #include "endocal/ec.h"
@@ -62,6 +66,9 @@ static void usage(FILE *f)
 		"  --no-robust           refine without trimming motions with large residuals\n"
 		"  --length-scale S      scale lengths by S before the linear step (default: automatic)\n"
 		"  --truth FILE          JSON with X_marker_from_camera (4x4 row-major, mm): report the error\n"
+		"  --accept-rot DEG      acceptance limit of the predicted rotation error (default %.2g)\n"
+		"  --accept-trans MM     acceptance limit of the predicted translation error (default %.2g)\n"
+		"  --accept-g-spread MM  acceptance limit of the G spread (default %.2g)\n"
 		"  --json                one JSON object on stdout\n"
 		"two streams (--hand, --eye): one pose per line, the tracker's T_tracker_from_marker and the\n"
 		"camera's T_camera_from_grid, not synchronized; the tracker is interpolated at the camera stamps\n"
@@ -70,8 +77,11 @@ static void usage(FILE *f)
 		"  --eye-inverse         the eye file holds T_grid_from_camera (ethz's W_E)\n"
 		"  --offset-ms D         camera stamp - tracker stamp of one instant, ms (default 0)\n"
 		"  --estimate-offset     estimate the offset with X (angular speeds, then jointly)\n"
-		"  --max-gap-ms G        largest tracker interval interpolated across (default %g)\n",
-		VQ_DEFAULT_CODEBOOK, CALIB_DEFAULT_THETA_T_DEG, STREAMS_DEFAULT_MAX_GAP_MS);
+		"  --max-gap-ms G        largest tracker interval interpolated across (default %g)\n"
+		"exit status: 0 accepted (or not judged: no predicted error), 1 bad input or failed,\n"
+		"  2 usage, 3 below the acceptance limits\n",
+		VQ_DEFAULT_CODEBOOK, CALIB_DEFAULT_THETA_T_DEG, ACCEPT_DEFAULT_ROT_DEG, ACCEPT_DEFAULT_TRANS_MM,
+		ACCEPT_DEFAULT_G_SPREAD_MM, STREAMS_DEFAULT_MAX_GAP_MS);
 }
 
 static int parse_double(const char *opt, const char *s, double lo, double hi, double *out)
@@ -88,7 +98,8 @@ static void print_pose(const char *name, const struct ec_pose *X, const double M
 	       X->t.x, X->t.y, X->t.z);
 }
 
-static void print_text(const struct calib_report *r, const struct calib_options *o, const char *src)
+static void print_text(const struct calib_report *r, const struct calib_options *o, const char *src,
+		       const struct accept_verdict *v)
 {
 	printf("endocal calibrate %s: %s, method %s, selection %s\n", ENDOCAL_VERSION, src, calib_method_name(r->method),
 	       calib_select_name(r->select));
@@ -155,9 +166,11 @@ static void print_text(const struct calib_report *r, const struct calib_options 
 	}
 	if (r->have_truth)
 		printf("error against the truth: %.4f deg, %.4f mm\n", r->truth.rot_err_deg, r->truth.trans_err_mm);
+	printf("verdict: %s\n", v->message);
 }
 
-static int print_json(const struct calib_report *r, const struct calib_options *o, const char *src)
+static int print_json(const struct calib_report *r, const struct calib_options *o, const char *src,
+		      const struct accept_verdict *v)
 {
 	struct json_writer w;
 	json_init_file(&w, stdout);
@@ -166,6 +179,15 @@ static int print_json(const struct calib_report *r, const struct calib_options *
 	json_kv_string(&w, "input", src);
 	json_kv_string(&w, "method", calib_method_name(r->method));
 	json_kv_string(&w, "select", calib_select_name(r->select));
+	json_kv_string(&w, "verdict", accept_kind_name(v->kind));
+	json_kv_string(&w, "verdict_reasons", v->reasons);
+	json_kv_string(&w, "verdict_message", v->message);
+	json_key(&w, "acceptance_limits");
+	json_begin_object(&w);
+	json_kv_number(&w, "rot_deg", v->limits.rot_deg);
+	json_kv_number(&w, "trans_mm", v->limits.trans_mm);
+	json_kv_number(&w, "g_spread_mm", v->limits.g_spread_mm);
+	json_end_object(&w);
 	json_kv_mat4(&w, "X", r->X_mat4);
 	json_key(&w, "q_wxyz");
 	double q[4] = {r->X.q.w, r->X.q.x, r->X.q.y, r->X.q.z}, t[3] = {r->X.t.x, r->X.t.y, r->X.t.z};
@@ -272,6 +294,30 @@ static int print_json(const struct calib_report *r, const struct calib_options *
 	return 0;
 }
 
+/* The acceptance verdict (accept.h; the axes of s name the missing rotation when s is
+ * given), then the report; the exit status: 0, 1 (JSON not written), 3 below limits. */
+static int report(const struct calib_report *r, const struct calib_options *o, const char *name,
+		  const struct ec_session *s, const struct accept_limits *lim, int json)
+{
+	struct accept_verdict vd;
+	int rc = s ? accept_judge_session(s, o->theta_t_rad, r, lim, &vd) : accept_judge(r, lim, NULL, &vd);
+	if (rc != EC_OK) {
+		fprintf(stderr, "endocal calibrate: acceptance limits invalid\n");
+		return 2;
+	}
+	if (json) {
+		if (print_json(r, o, name, &vd))
+			return 1;
+	} else {
+		print_text(r, o, name, &vd);
+	}
+	if (vd.kind == ACCEPT_BELOW) {
+		fprintf(stderr, "endocal calibrate: %s: %s\n", name, vd.message);
+		return 3;
+	}
+	return 0;
+}
+
 /* endocal request's implementation (cmd_request.c), shared by the daemon client verbs */
 int endocal_request_main(int argc, char **argv, const char *cmd, int verb);
 
@@ -280,7 +326,8 @@ static int wants_offline(int argc, char **argv)
 {
 	static const char *const with_value[] = {"--method", "--select", "--codebook", "--angle-threshold", "--seed",
 						 "--exhaustive-fraction", "--length-scale", "--truth", "--frames",
-						 "--selection", "--motions", "--theta-t", "--timeout", "--lcm-url"};
+						 "--selection", "--motions", "--theta-t", "--timeout", "--lcm-url",
+						 "--accept-rot", "--accept-trans", "--accept-g-spread"};
 	for (int i = 1; i < argc; i++) {
 		const char *a = argv[i];
 		if (!strcmp(a, "--viking") || !strncmp(a, "--viking=", 9) || !strcmp(a, "--help") || !strcmp(a, "-h") ||
@@ -303,7 +350,7 @@ static int cmd_calibrate(int argc, char **argv)
 		return endocal_request_main(argc, argv, "calibrate", BUS_CMD_CALIBRATE);
 	enum { O_METHOD = 256, O_SELECT, O_CODEBOOK, O_ANGLE, O_SEED, O_EXH, O_NOGATE, O_NOREFINE, O_NOROBUST,
 	       O_LSCALE, O_TRUTH, O_JSON, O_VIKING, O_FRAMES, O_HAND, O_EYE, O_FORMAT, O_EYEINV, O_OFFSET, O_ESTIMATE,
-	       O_MAXGAP };
+	       O_MAXGAP, O_ACC_ROT, O_ACC_TRANS, O_ACC_G };
 	static const struct option longopts[] = {
 		{"method", required_argument, 0, O_METHOD},      {"select", required_argument, 0, O_SELECT},
 		{"codebook", required_argument, 0, O_CODEBOOK},  {"angle-threshold", required_argument, 0, O_ANGLE},
@@ -316,10 +363,14 @@ static int cmd_calibrate(int argc, char **argv)
 		{"format", required_argument, 0, O_FORMAT},      {"eye-inverse", no_argument, 0, O_EYEINV},
 		{"offset-ms", required_argument, 0, O_OFFSET},   {"estimate-offset", no_argument, 0, O_ESTIMATE},
 		{"max-gap-ms", required_argument, 0, O_MAXGAP},
+		{"accept-rot", required_argument, 0, O_ACC_ROT}, {"accept-trans", required_argument, 0, O_ACC_TRANS},
+		{"accept-g-spread", required_argument, 0, O_ACC_G},
 		{"help", no_argument, 0, 'h'},                   {0, 0, 0, 0},
 	};
 	struct calib_options o;
 	calib_options_default(&o);
+	struct accept_limits lim;
+	accept_limits_default(&lim);
 	const char *truth = NULL, *viking = NULL;
 	int json = 0, have_offset = 0, stream_opt = 0;
 	double v, frames = 0;
@@ -395,6 +446,18 @@ static int cmd_calibrate(int argc, char **argv)
 				return 2;
 			stream_opt = 1;
 			break;
+		case O_ACC_ROT:
+			if (parse_double("--accept-rot", optarg, 1e-9, 180, &lim.rot_deg))
+				return 2;
+			break;
+		case O_ACC_TRANS:
+			if (parse_double("--accept-trans", optarg, 1e-9, 1e6, &lim.trans_mm))
+				return 2;
+			break;
+		case O_ACC_G:
+			if (parse_double("--accept-g-spread", optarg, 1e-9, 1e6, &lim.g_spread_mm))
+				return 2;
+			break;
 		case 'h': usage(stdout); return 0;
 		default: usage(stderr); return 2;
 		}
@@ -429,7 +492,7 @@ static int cmd_calibrate(int argc, char **argv)
 		have_streams = 1;
 		char both[1100];
 		snprintf(both, sizeof both, "%s + %s", so.hand, so.eye);
-		return json ? print_json(&r, &o, both) : (print_text(&r, &o, both), 0);
+		return report(&r, &o, both, NULL, &lim, json);   /* the paired session stays inside */
 	}
 	int rc = viking ? session_viking_load(viking, (uint32_t)frames, &session, &serr)
 			: session_csv_read(src, &session, &serr);
@@ -459,6 +522,6 @@ static int cmd_calibrate(int argc, char **argv)
 					    "or no consistent solution); record more varied motions" : "");
 		return 1;
 	}
-	return json ? print_json(&r, &o, viking ? viking : src) : (print_text(&r, &o, viking ? viking : src), 0);
+	return report(&r, &o, viking ? viking : src, &session, &lim, json);
 }
 ENDOCAL_COMMAND(calibrate, cmd_calibrate, "offline hand-eye calibration of a recorded session (CSV)");

@@ -2,9 +2,11 @@
  * endocal request VERB — the daemon's calibration commands over LCM (the offline
  * `endocal calibrate FILE` is another command):
  *   request calibrate [--selection vq|temporal|all] [--motions N] [--theta-t DEG]
- *           [--estimate-offset]
+ *           [--estimate-offset] [--force]
  *           run the calibration on the collected pairs; waits for it (default 120 s);
- *           --estimate-offset: from the raw logs, the time offset estimated with X
+ *           --estimate-offset: from the raw logs, the time offset estimated with X;
+ *           a result below the acceptance limits is refused (EC_EQUALITY, exit 3) and
+ *           not saved, unless --force: then it is saved and marked as forced
  *   request result    the current calibration (loaded at start-up or computed)
  *   request cancel    discard the running calibration or latency estimation
  *   request latency [--apply]
@@ -16,7 +18,7 @@
  *           (default 20 s). Move the scope over the grid meanwhile
  * Common options: --json --timeout S --lcm-url URL. Exit 0 when the daemon answered
  * with success, 1 on failure (its message on stdout, or why no answer on stderr), 2 on
- * a usage error.
+ * a usage error, 3 when the calibration is below the acceptance limits.
  */
 #include <stdio.h>
 #include <stdlib.h>
@@ -24,11 +26,13 @@
 
 #include "cli.h"
 #include "client.h"
+#include "endocal/ec.h"
 
 static void usage(FILE *f)
 {
 	fprintf(f, "usage: endocal request calibrate [--selection vq|temporal|all] [--motions N] [--theta-t DEG]\n"
-		   "                                 [--estimate-offset]\n"
+		   "                                 [--estimate-offset] [--force]\n"
+		   "           --force: save even below the acceptance limits (recorded as forced)\n"
 		   "       endocal request result|cancel\n"
 		   "       endocal request latency [--apply]\n"
 		   "       endocal request recheck\n"
@@ -71,6 +75,8 @@ int endocal_request_main(int argc, char **argv, const char *cmd, int verb)
 			}
 		} else if (verb == BUS_CMD_CALIBRATE && !strcmp(a, "--estimate-offset")) {
 			m.flags |= BUS_FLAG_ESTIMATE_OFFSET;
+		} else if (verb == BUS_CMD_CALIBRATE && !strcmp(a, "--force")) {
+			m.flags |= BUS_FLAG_FORCE;
 		} else if (verb == BUS_CMD_ESTIMATE_LATENCY && !strcmp(a, "--apply")) {
 			m.apply_latency = 1;
 		} else {
@@ -82,8 +88,11 @@ int endocal_request_main(int argc, char **argv, const char *cmd, int verb)
 	if (client_open(&c, cmd, 0))
 		return 1;
 	int rc = client_request(&c, cmd, &m);
-	if (rc == 0)
+	if (rc == 0) {
 		rc = client_print_result(&c, cmd, &c.result, stdout);
+		if (c.result.status == EC_EQUALITY)
+			rc = 3;
+	}
 	client_close(&c);
 	return rc;
 }

@@ -5,7 +5,7 @@
  *   endocal synth --frames N --seed S --out session.csv --truth truth.json
  *                 [--eye-noise-deg D] [--eye-noise-mm M] [--eye-noise-depth-mm Z]
  *                 [--hand-noise-deg D] [--hand-noise-mm M] [--outliers FRACTION]
- *                 [--time-offset-ms T] [--rate HZ]
+ *                 [--time-offset-ms T] [--rate HZ] [--motion hand|roll]
  *
  * Truth JSON keys: X_marker_from_camera and G_tracker_from_grid (4x4 row-major, mm),
  * X_quat_wxyz / X_t_mm, X_angle_deg, params (every generator parameter), outliers (frame
@@ -50,6 +50,8 @@ static void usage(FILE *f)
 		"  --eye-out E.csv         (at --hand-rate) and the camera's (at --rate), stamped CSV\n"
 		"                          t,x,y,z,qw,qx,qy,qz, offset --time-offset-ms (endocal calibrate --hand)\n"
 		"  --hand-rate HZ          tracker rate of --hand-out, (0, 1000] (default 60)\n"
+		"  --motion hand|roll      hand: hand-held motion (default); roll: every rotation about the shaft\n"
+		"                          (the optical axis), a one-axis session that cannot be calibrated\n"
 		"  --rate HZ               frame rate, (0, 1000] (default %g)\n",
 		EC_MAX_FRAMES, SYNTH_DEFAULT_EYE_NOISE_DEG, SYNTH_DEFAULT_EYE_NOISE_MM, SYNTH_DEFAULT_EYE_NOISE_DEPTH_MM,
 		SYNTH_DEFAULT_HAND_NOISE_DEG, SYNTH_DEFAULT_HAND_NOISE_MM, SYNTH_DEFAULT_RATE_HZ);
@@ -104,6 +106,7 @@ static int write_truth(const char *path, const struct synth_params *p)
 	json_kv_number(&w, "hand_noise_mm", p->hand_noise_mm);
 	json_kv_number(&w, "outlier_fraction", p->outlier_fraction);
 	json_kv_number(&w, "time_offset_ms", p->time_offset_s * 1e3);
+	json_kv_string(&w, "motion", synth_motion_name(p->motion));
 	json_end_object(&w);
 	json_kv_int(&w, "n_outliers", truth.n_outliers);
 	static double idx[EC_MAX_FRAMES];   /* frame indices: exact as doubles, one line */
@@ -195,7 +198,7 @@ static int cmd_synth(int argc, char **argv)
 		static const char *const known[] = {"--frames", "--seed", "--out", "--truth", "--eye-noise-deg",
 						    "--eye-noise-mm", "--eye-noise-depth-mm", "--hand-noise-deg",
 						    "--hand-noise-mm", "--outliers", "--time-offset-ms", "--rate",
-						    "--hand-out", "--eye-out", "--hand-rate"};
+						    "--hand-out", "--eye-out", "--hand-rate", "--motion"};
 		int found = 0;
 		for (unsigned q = 0; q < sizeof known / sizeof known[0]; q++)
 			found |= !strcmp(name, known[q]);
@@ -250,6 +253,9 @@ static int cmd_synth(int argc, char **argv)
 		} else if (!strcmp(name, "--hand-rate")) {
 			if (!(rc = cli_double("synth", name, val, 0, 1000, &hand_rate)) && !(hand_rate > 0))
 				return bad(name, val, "the rate must be above 0 Hz");
+		} else if (!strcmp(name, "--motion")) {
+			if (synth_motion_parse(val, &p.motion) != EC_OK)
+				return bad(name, val, "hand or roll");
 		} else if (!strcmp(name, "--rate")) {
 			if (!(rc = cli_double("synth", name, val, 0, 1000, &d))) {
 				if (!(d > 0))
