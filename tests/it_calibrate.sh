@@ -32,7 +32,13 @@ for m in tsai opencv-park; do   # (OpenCV 4.6 HORAUD flips by 180 deg on some se
 done
 
 # the real recording, against its stored reference (inverse of calib.left.handeye.txt)
-"$bin" calibrate --viking "$top/tests/data/sksurgery-viking-18_36_09" --frames 10 --json >"$tmp/v.json" || fail "viking"
+# 10 frames: computed and printed, but too few for the acceptance gate (exit 3)
+set +e
+"$bin" calibrate --viking "$top/tests/data/sksurgery-viking-18_36_09" --frames 10 --json >"$tmp/v.json" 2>"$tmp/v.err"
+rc=$?
+set -e
+[ $rc = 3 ] && jq -e '.verdict == "below limits" and (.verdict_reasons | test("inlier frames < 30"))' "$tmp/v.json" >/dev/null ||
+	fail "viking: exit $rc, $(jq -c '{verdict, verdict_reasons}' "$tmp/v.json")"
 jq -e '.motions_used >= 10 and .frames == 10' "$tmp/v.json" >/dev/null || fail "viking motions"
 
 # malformed input: file, line and field named; nothing printed on stdout; exit 1

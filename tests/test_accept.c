@@ -80,6 +80,7 @@ static void test_tight_limits_give_reasons(void **state)
 	/* all three */
 	l.rot_deg = rep.he.rot_std_rad * 180 / M_PI * 0.5;
 	l.g_spread_mm = rep.spread.trans_rms_mm * 0.5;
+	struct accept_limits tight = l;
 	assert_int_equal(accept_judge(&rep, &l, NULL, &v), EC_OK);
 	assert_int_equal(v.failed, ACCEPT_FAIL_ROT | ACCEPT_FAIL_TRANS | ACCEPT_FAIL_G_SPREAD);
 	assert_non_null(strstr(v.reasons, "G spread"));
@@ -88,6 +89,17 @@ static void test_tight_limits_give_reasons(void **state)
 	assert_null(strstr(v.message, "tilt"));
 	assert_null(strstr(v.message, "roll"));
 
+	/* too few frames to trust the prediction, whatever it says */
+	accept_limits_default(&l);
+	struct calib_report few = rep;
+	few.he.inlier_frames = ACCEPT_MIN_FRAMES - 1;
+	assert_int_equal(accept_judge(&few, &l, NULL, &v), EC_OK);
+	assert_int_equal(v.failed, ACCEPT_FAIL_FRAMES);
+	assert_non_null(strstr(v.reasons, "29 inlier frames < 30"));
+	few.he.inlier_frames = ACCEPT_MIN_FRAMES;
+	assert_int_equal(accept_judge(&few, &l, NULL, &v), EC_OK);
+	assert_int_equal(v.kind, ACCEPT_OK);
+	l = tight;
 	/* exactly at the limits passes */
 	l.rot_deg = rep.he.rot_std_rad * 180 / M_PI;
 	l.trans_mm = rep.he.trans_std_mm;

@@ -231,6 +231,71 @@ static int encode(enum bus_type type, const void *m, uint8_t *buf, int cap)
 	return n;
 }
 
+static void fill_progress(struct bus_progress *m)
+{
+	memset(m, 0, sizeof *m);   /* padding too, for the byte comparison */
+	m->utime = 1700000000123456;
+	m->request_id = 77;
+	m->pairs = 412;
+	m->motions = 3055;
+	m->predicted_rot_err_deg = 0.125;
+	m->predicted_trans_err_mm = 0.75;
+	m->g_spread_mm = 1.5;
+	m->has_x = 1;
+	m->X = pose_n(5);
+	m->accept_rot_deg = 0.5;
+	m->accept_trans_mm = 1.5;
+	m->accept_g_spread_mm = 5;
+	m->coverage = 11.0 / 19;
+	m->weakest_axis[0] = 0.6, m->weakest_axis[1] = -0.8, m->weakest_axis[2] = 0;
+	m->covered_cells = (1 << 18) | 5;
+	bus_strcpy(m->advice, BUS_TEXT_LEN, "tilt the scope up and down (about its x axis)");
+	m->ready = 1;
+	m->estimate_ms = 153.25;
+}
+
+/* ENDOCAL_PROGRESS: every field through memq and back; NaN (no estimate) survives;
+ * a cut anywhere is a protocol error with the output untouched; an advice without
+ * its NUL is refused on the way out */
+static void test_progress_roundtrip(void **state)
+{
+	(void)state;
+	static struct bus b;
+	assert_int_equal(bus_open(&b, "memq://"), EC_OK);
+	static struct rx r;
+	memset(&r, 0, sizeof r);
+	assert_int_equal(bus_subscribe(&b, BUS_CH_PROGRESS, BUS_T_PROGRESS, on_msg, &r), EC_OK);
+	static struct bus_progress m, out;
+	fill_progress(&m);
+	assert_int_equal(bus_publish_progress(&b, BUS_CH_PROGRESS, &m), EC_OK);
+	drain(&b);
+	assert_int_equal(r.calls, 1);
+	assert_int_equal(r.last_status, EC_OK);
+	assert_memory_equal(&r.last.progress, &m, sizeof m);
+	bus_close(&b);
+
+	static uint8_t buf[BUS_MSG_MAX];
+	m.predicted_rot_err_deg = NAN;
+	m.ready = 0;
+	int n = encode(BUS_T_PROGRESS, &m, buf, sizeof buf);
+	assert_int_equal(bus_decode(BUS_T_PROGRESS, buf, (uint32_t)n, &out), EC_OK);
+	assert_true(isnan(out.predicted_rot_err_deg));
+	assert_int_equal(out.ready, 0);
+	assert_string_equal(out.advice, m.advice);
+	for (int len = 0; len < n; len++) {
+		memset(&out, GUARD, sizeof out);
+		assert_int_equal(bus_decode(BUS_T_PROGRESS, buf, (uint32_t)len, &out), EC_EPROTO);
+		for (size_t k = 0; k < sizeof out; k++)
+			assert_int_equal(((uint8_t *)&out)[k], GUARD);
+	}
+	/* decoded as another type: wrong fingerprint */
+	static struct bus_result res;
+	assert_int_equal(bus_decode(BUS_T_RESULT, buf, (uint32_t)n, &res), EC_EPROTO);
+	memset(m.advice, 'a', sizeof m.advice);
+	assert_int_equal(bus_encode(BUS_T_PROGRESS, &m, buf, sizeof buf), EC_EARG);
+}
+
+
 /* ---- ENDOCAL_CHECK ---- */
 
 static void fill_check(struct bus_check *m)
@@ -684,6 +749,7 @@ int main(void)
 		cmocka_unit_test(test_argument_errors),
 		cmocka_unit_test(test_strcpy_truncates),
 		cmocka_unit_test(test_health_roundtrip),
+		cmocka_unit_test(test_progress_roundtrip),
 	};
 	return cmocka_run_group_tests(tests, NULL, NULL);
 }

@@ -7,6 +7,14 @@
  *   predicted rotation error of X     he.rot_std_rad (deg)   <= limits.rot_deg
  *   predicted translation error of X  he.trans_std_mm        <= limits.trans_mm
  *   spread of G_i = H_i X E_i         spread.trans_rms_mm    <= limits.g_spread_mm
+ *   inlier frames of the refinement   he.inlier_frames       >= ACCEPT_MIN_FRAMES
+ * The last is not a limit of the configuration but a condition of the prediction: the
+ * predicted error rests on the noise the refinement estimates from its own residuals,
+ * and on few frames that estimate is far too small (synthetic sessions at 15 Hz,
+ * seeds 1-6: at 3 pairs predicted 1.2 mm for a true error of 11 mm; at 10 pairs
+ * predicted 4-26 mm for true 2-19 mm; from 30 pairs on predicted and true agree within
+ * about a factor 2). 30 is also where the refinement starts to fit its full noise model
+ * (handeye.h: the lever-arm term needs 30 inlier frames).
  * The predicted errors are those of the CGA frame refinement (handeye.h: the
  * Cramer-Rao bound of its noise model, what `calibrate` prints as "predicted error of
  * X"); the G spread is metrics.h's (what `calibrate --json` calls
@@ -26,6 +34,7 @@
 #define ACCEPT_DEFAULT_ROT_DEG 0.5
 #define ACCEPT_DEFAULT_TRANS_MM 1.5
 #define ACCEPT_DEFAULT_G_SPREAD_MM 5.0
+#define ACCEPT_MIN_FRAMES 30
 #define ACCEPT_TEXT_LEN 240
 
 struct accept_limits {
@@ -41,7 +50,7 @@ int accept_limits_check(const struct accept_limits *l);
 
 enum accept_kind { ACCEPT_OK = 0, ACCEPT_BELOW = 1, ACCEPT_UNJUDGED = 2 };
 /* bits of accept_verdict.failed */
-enum accept_fail { ACCEPT_FAIL_ROT = 1, ACCEPT_FAIL_TRANS = 2, ACCEPT_FAIL_G_SPREAD = 4 };
+enum accept_fail { ACCEPT_FAIL_ROT = 1, ACCEPT_FAIL_TRANS = 2, ACCEPT_FAIL_G_SPREAD = 4, ACCEPT_FAIL_FRAMES = 8 };
 
 struct accept_verdict {
 	enum accept_kind kind;

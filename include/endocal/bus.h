@@ -20,7 +20,7 @@
  *
  * Channels (DESIGN.md): ENDOCAL_TRACKER, _CAMERA, _PAIR, _STATUS (out, 1 Hz),
  * _TRACKER_HEALTH (out, 1 Hz), _COMMAND (in), _RESULT (out), _CHECK (out, per pair while a
- * calibration is loaded).
+ * calibration is loaded), _PROGRESS (out, ~1 Hz while collecting).
  */
 #ifndef ENDOCAL_BUS_H
 #define ENDOCAL_BUS_H
@@ -37,6 +37,7 @@
 #define BUS_CH_RESULT "ENDOCAL_RESULT"
 #define BUS_CH_CHECK "ENDOCAL_CHECK"
 #define BUS_CH_TRACKER_HEALTH "ENDOCAL_TRACKER_HEALTH"
+#define BUS_CH_PROGRESS "ENDOCAL_PROGRESS"
 
 /* Default URL: multicast that never leaves the host (ttl=0). */
 #define BUS_DEFAULT_URL "udpm://239.255.76.67:7667?ttl=0"
@@ -222,6 +223,25 @@ struct bus_check {
 	char message[BUS_TEXT_LEN];
 };
 
+/* ENDOCAL_PROGRESS: the calibration estimated on the pairs so far (progress.lcm). */
+struct bus_progress {
+	int64_t utime;
+	int64_t request_id;            /* of the collection's start command; 0 if none */
+	int32_t pairs, motions;        /* pairs collected; motions after pre-selection and gate */
+	double predicted_rot_err_deg;  /* NaN: no estimate (too few pairs, degenerate) */
+	double predicted_trans_err_mm;
+	double g_spread_mm;            /* NaN: no estimate */
+	int has_x;                     /* X is the estimate (else identity) */
+	struct ec_pose X;              /* T_marker_from_camera on the pairs so far */
+	double accept_rot_deg, accept_trans_mm, accept_g_spread_mm;
+	double coverage;               /* 0..1 (guide.h) */
+	double weakest_axis[3];        /* unit, marker frame */
+	int32_t covered_cells;         /* bit k: guide cell k covered */
+	char advice[BUS_TEXT_LEN];
+	int ready;
+	double estimate_ms;
+};
+
 enum bus_type {
 	BUS_T_TRACKER = 1,
 	BUS_T_CAMERA,
@@ -231,6 +251,7 @@ enum bus_type {
 	BUS_T_RESULT,
 	BUS_T_CHECK,
 	BUS_T_HEALTH,
+	BUS_T_PROGRESS,
 };
 
 /*
@@ -253,6 +274,7 @@ union bus_any {
 	struct bus_result result;
 	struct bus_check check;
 	struct bus_tracker_health health;
+	struct bus_progress progress;
 };
 
 struct bus_sub {
@@ -312,6 +334,7 @@ int bus_publish_command(struct bus *b, const char *channel, const struct bus_com
 int bus_publish_result(struct bus *b, const char *channel, const struct bus_result *m);
 int bus_publish_check(struct bus *b, const char *channel, const struct bus_check *m);
 int bus_publish_health(struct bus *b, const char *channel, const struct bus_tracker_health *m);
+int bus_publish_progress(struct bus *b, const char *channel, const struct bus_progress *m);
 
 /* Publishes data as it is, without encoding (replaying logs; tests of the daemon's
  * handling of malformed input). Returns EC_OK, EC_EARG (NULL, not open), EC_ECAPACITY

@@ -16,6 +16,11 @@
  *                     half watchdog period while the loop runs
  *                     and, with a calibration loaded, the live check -> ENDOCAL_CHECK
  *                     (daemon_check.c, check.h)
+ *   collecting     -> every 1 / collect.progress_hz s the pairs so far go to the progress
+ *                     worker (progworker.h); its estimate -> ENDOCAL_PROGRESS, with the
+ *                     advice completed from what the loop sees (grid not seen, pairs
+ *                     dropped as too fast); collect.auto_stop stops the collection once
+ *                     the estimate has been ready for DAEMON_AUTO_STOP_NS
  *   worker result  -> calibration saved (by the worker) and published; latency
  *                     estimate published (and applied when asked, re-pairing the
  *                     collection from the raw logs)
@@ -80,6 +85,7 @@
 #include "endocal/image_source.h"
 #include "endocal/motion.h"
 #include "endocal/ndi_driver.h"
+#include "endocal/progworker.h"
 #include "endocal/sync.h"
 #include "endocal/synth.h"
 #include "endocal/visworker.h"
@@ -91,6 +97,8 @@
 #define DAEMON_LOG_PIPE_BYTES (256 * 1024)  /* log lines buffered while stderr does not drain */
 #define DAEMON_LOG_FLUSH_MS 200      /* daemon_fini's wait for the log thread */
 #define DAEMON_CORNER_RING 8         /* detected corners of the latest images, for ENDOCAL_CHECK */
+#define DAEMON_AUTO_STOP_NS 2000000000LL  /* collect.auto_stop: ready for this long */
+#define DAEMON_GRID_LOST_NS 1000000000LL  /* no grid pose for this long: "grid not seen" */
 
 struct daemon_options {
 	const char *config_path;               /* re-read on SIGHUP; NULL: no file */
@@ -157,6 +165,12 @@ struct daemon {
 	int job_verb;
 	int job_apply_latency;
 	char calib_message[BUS_TEXT_LEN];
+	int64_t collect_request_id;            /* the start command of the collection (0: none) */
+	int64_t progress_next_ns;              /* next progress estimate due */
+	int64_t ready_since_ns;                /* progress ready since (0: not ready) */
+	int64_t last_pose_ns;                  /* last grid pose found (0: never) */
+	uint64_t too_fast_at_progress;         /* sync.count.too_fast at the last estimate */
+	uint64_t progress_published;
 	int have_result;
 	struct bus_result last;                /* the current calibration (has_x) */
 	/* live check of the calibration in force (daemon_check.c) */
@@ -193,9 +207,12 @@ struct daemon {
 	struct bus_result answer;              /* scratch for answers */
 	struct bus_tracker_frame tf;           /* scratch for tracker frames */
 	struct calworker_result job_result;    /* scratch for a finished job */
+	struct progworker_result prog_result;  /* scratch for a progress estimate */
+	struct bus_progress progress;          /* scratch for ENDOCAL_PROGRESS */
 	struct visworker_result vres;          /* scratch for a vision result */
 	struct ndi_frame frame;                /* scratch for a tracker frame */
 	struct calworker cal;                  /* last: daemon_init does not clear its work buffers */
+	struct progworker prog;                /* (nor this one's) */
 };
 
 /* Start-up: opens the bus (fatal if it cannot), the workers, the tracker driver (reads

@@ -87,6 +87,12 @@ int accept_judge(const struct calib_report *r, const struct accept_limits *l, co
 			snprintf(t, sizeof t, "G spread not computed (limit %.2g mm)", l->g_spread_mm);
 		append(v.reasons, sizeof v.reasons, t);
 	}
+	if (r->he.inlier_frames < ACCEPT_MIN_FRAMES) {
+		v.failed |= ACCEPT_FAIL_FRAMES;
+		snprintf(t, sizeof t, "%u inlier frames < %d (too few to trust the prediction)", r->he.inlier_frames,
+			 ACCEPT_MIN_FRAMES);
+		append(v.reasons, sizeof v.reasons, t);
+	}
 	if (v.failed) {
 		v.kind = ACCEPT_BELOW;
 		snprintf(v.message, sizeof v.message, "below the acceptance limits: %s; collect more motions%s%s", v.reasons,

@@ -29,6 +29,7 @@
 #include "endocal/endocal_check.h"
 #include "endocal/endocal_command.h"
 #include "endocal/endocal_pose_pair.h"
+#include "endocal/endocal_progress.h"
 #include "endocal/endocal_result.h"
 #include "endocal/endocal_status.h"
 #include "endocal/endocal_tracker_frame.h"
@@ -303,6 +304,35 @@ static int enc_health(const struct bus_tracker_health *m, void *buf, int cap)
 	return endocal_tracker_health_encode(buf, 0, cap, &e);
 }
 
+static int enc_progress(const struct bus_progress *m, void *buf, int cap)
+{
+	if (!terminated(m->advice, BUS_TEXT_LEN))
+		return EC_EARG;
+	endocal_progress e = {
+		.utime = m->utime,
+		.request_id = m->request_id,
+		.pairs = m->pairs,
+		.motions = m->motions,
+		.predicted_rot_err_deg = m->predicted_rot_err_deg,
+		.predicted_trans_err_mm = m->predicted_trans_err_mm,
+		.g_spread_mm = m->g_spread_mm,
+		.has_x = (int8_t)(m->has_x != 0),
+		.X = pose_out(m->X),
+		.accept_rot_deg = m->accept_rot_deg,
+		.accept_trans_mm = m->accept_trans_mm,
+		.accept_g_spread_mm = m->accept_g_spread_mm,
+		.coverage = m->coverage,
+		.weakest_axis = {m->weakest_axis[0], m->weakest_axis[1], m->weakest_axis[2]},
+		.covered_cells = m->covered_cells,
+		.advice = STR(m->advice),
+		.ready = (int8_t)(m->ready != 0),
+		.estimate_ms = m->estimate_ms,
+	};
+	if (endocal_progress_encoded_size(&e) > cap)
+		return EC_ECAPACITY;
+	return endocal_progress_encode(buf, 0, cap, &e);
+}
+
 int bus_encode(enum bus_type type, const void *m, void *buf, int cap)
 {
 	if (!m || !buf || cap <= 0)
@@ -317,6 +347,7 @@ int bus_encode(enum bus_type type, const void *m, void *buf, int cap)
 	case BUS_T_RESULT: n = enc_result(m, buf, cap); break;
 	case BUS_T_CHECK: n = enc_check(m, buf, cap); break;
 	case BUS_T_HEALTH: n = enc_health(m, buf, cap); break;
+	case BUS_T_PROGRESS: n = enc_progress(m, buf, cap); break;
 	default: return EC_EARG;
 	}
 	/* the generated encoder returns -1 only when out of room, checked above */
@@ -610,6 +641,30 @@ static void dec_health(struct rd *r, struct bus_tracker_health *m)
 	}
 }
 
+static void dec_progress(struct rd *r, struct bus_progress *m)
+{
+	rd_hash(r, __endocal_progress_get_hash());
+	m->utime = rd_i64(r);
+	m->request_id = rd_i64(r);
+	m->pairs = rd_i32(r);
+	m->motions = rd_i32(r);
+	m->predicted_rot_err_deg = rd_f64(r);
+	m->predicted_trans_err_mm = rd_f64(r);
+	m->g_spread_mm = rd_f64(r);
+	m->has_x = rd_i8(r) != 0;
+	m->X = rd_pose(r);
+	m->accept_rot_deg = rd_f64(r);
+	m->accept_trans_mm = rd_f64(r);
+	m->accept_g_spread_mm = rd_f64(r);
+	m->coverage = rd_f64(r);
+	for (int k = 0; k < 3; k++)
+		m->weakest_axis[k] = rd_f64(r);
+	m->covered_cells = rd_i32(r);
+	rd_str(r, m->advice, BUS_TEXT_LEN);
+	m->ready = rd_i8(r) != 0;
+	m->estimate_ms = rd_f64(r);
+}
+
 /* Decodes into out (zeroed first); on a fault out keeps the fields read before it.
  * A field read after the fault reads as 0 (be() returns 0), so it stays zero. */
 static int decode_partial(enum bus_type type, const void *data, uint32_t size, union bus_any *out)
@@ -625,6 +680,7 @@ static int decode_partial(enum bus_type type, const void *data, uint32_t size, u
 	case BUS_T_RESULT: dec_result(&r, &out->result); break;
 	case BUS_T_CHECK: dec_check(&r, &out->check); break;
 	case BUS_T_HEALTH: dec_health(&r, &out->health); break;
+	case BUS_T_PROGRESS: dec_progress(&r, &out->progress); break;
 	default: return EC_EARG;
 	}
 	if (!r.err && r.off != r.n)
@@ -643,6 +699,7 @@ static size_t type_size(enum bus_type type)
 	case BUS_T_RESULT: return sizeof(struct bus_result);
 	case BUS_T_CHECK: return sizeof(struct bus_check);
 	case BUS_T_HEALTH: return sizeof(struct bus_tracker_health);
+	case BUS_T_PROGRESS: return sizeof(struct bus_progress);
 	}
 	return 0;
 }
@@ -783,6 +840,11 @@ int bus_publish_check(struct bus *b, const char *channel, const struct bus_check
 int bus_publish_health(struct bus *b, const char *channel, const struct bus_tracker_health *m)
 {
 	return publish(b, channel, BUS_T_HEALTH, m);
+}
+
+int bus_publish_progress(struct bus *b, const char *channel, const struct bus_progress *m)
+{
+	return publish(b, channel, BUS_T_PROGRESS, m);
 }
 
 int bus_publish_raw(struct bus *b, const char *channel, const void *data, uint32_t n)

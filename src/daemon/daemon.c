@@ -55,6 +55,7 @@ static void on_tick(struct daemon *d, int64_t now)
 	daemon_update_tracker_state(d);
 	daemon_check_tick(d, now);
 	daemon_camera_state_update(d, now);
+	daemon_progress_tick(d, now);
 	if (d->ticks % TICKS_PER_STATUS == 0) {
 		uint64_t cur[3] = {d->count.tracker_frames, d->count.camera_frames, d->count.pairs};
 		for (int i = 0; i < 3; i++) {
@@ -282,6 +283,11 @@ static int init(struct daemon *d, const struct config *cfg, char *err, size_t er
 		set_text(err, err_len, "calibration worker: %s", strerror(errno));
 		return rc;
 	}
+	rc = progworker_start(&d->prog);
+	if (rc != EC_OK) {
+		set_text(err, err_len, "progress worker: %s", strerror(errno));
+		return rc;
+	}
 
 	/* synthetic session: the same trajectory polaris-sim plays from its session CSV */
 	if (cfg->camera_source == CONFIG_CAMERA_SYNTHETIC) {
@@ -350,7 +356,7 @@ static int init(struct daemon *d, const struct config *cfg, char *err, size_t er
 
 /* ---- the loop ---- */
 
-enum { P_SERIAL, P_CAMERA, P_BUS, P_TIMER, P_SIGNAL, P_VISION, P_CALIB, P_N };
+enum { P_SERIAL, P_CAMERA, P_BUS, P_TIMER, P_SIGNAL, P_VISION, P_CALIB, P_PROGRESS, P_N };
 
 static int ms_until(int64_t deadline, int64_t now)
 {
@@ -387,6 +393,7 @@ int daemon_step(struct daemon *d, int max_wait_ms)
 	p[P_SIGNAL] = (struct pollfd){d->signal_fd, POLLIN, 0};
 	p[P_VISION] = (struct pollfd){visworker_fd(&d->vis), POLLIN, 0};
 	p[P_CALIB] = (struct pollfd){calworker_fd(&d->cal), POLLIN, 0};
+	p[P_PROGRESS] = (struct pollfd){progworker_fd(&d->prog), POLLIN, 0};
 	int timeout = max_wait_ms;
 	int t = ms_until(ndi_driver_deadline_ns(&d->drv), now);
 	if (t >= 0 && (timeout < 0 || t < timeout))
@@ -420,6 +427,8 @@ int daemon_step(struct daemon *d, int max_wait_ms)
 		daemon_handle_bus(d, p[P_BUS].revents, now);
 	if (p[P_CALIB].revents)
 		daemon_handle_job(d);
+	if (p[P_PROGRESS].revents)
+		daemon_handle_progress(d, now);
 	if (p[P_TIMER].revents) {
 		uint64_t expirations;
 		if (read(d->timer_fd, &expirations, sizeof expirations) == (ssize_t)sizeof expirations)
@@ -455,6 +464,7 @@ void daemon_fini(struct daemon *d)
 			image_source_release(d->cam, &d->vres.frame);
 	image_source_close(d->cam);
 	d->cam = NULL;
+	progworker_stop(&d->prog);
 	if (calworker_busy(&d->cal))
 		daemon_log(d, "endocald: calibration request %lld abandoned by the stop", (long long)d->job_request_id);
 	else

@@ -206,6 +206,7 @@ static void cmd_calibrate(struct daemon *d, const struct bus_command *c)
 	d->job_request_id = c->request_id;
 	d->job_verb = c->verb;
 	d->calib_state = BUS_CAL_RUNNING;
+	progworker_cancel(&d->prog);   /* the two cores to the calibration */
 	set_text(d->calib_message, sizeof d->calib_message, "calibrating on %u pairs (%s, %u motions%s)",
 		 d->collection.n, calib_select_name(s), n_motions, q->force ? ", forced" : "");
 	daemon_log(d, "endocald: %s", d->calib_message);
@@ -258,6 +259,7 @@ void daemon_on_command(void *ctx, int status, const void *msg)
 		if (!d->collecting) {
 			d->collecting = 1;
 			d->last_collect_ns = INT64_MIN;
+			daemon_progress_start(d, c->request_id, daemon_mono_ns());
 		}
 		if (d->calib_state != BUS_CAL_RUNNING)
 			d->calib_state = BUS_CAL_COLLECTING;
@@ -267,12 +269,8 @@ void daemon_on_command(void *ctx, int status, const void *msg)
 		daemon_log(d, "endocald: collection started (%u pairs so far)", d->collection.n);
 		return;
 	case BUS_CMD_STOP_COLLECT:
-		d->collecting = 0;
-		if (d->calib_state == BUS_CAL_COLLECTING)
-			d->calib_state = BUS_CAL_IDLE;
-		set_text(d->calib_message, sizeof d->calib_message, "collection stopped: %u pairs", d->collection.n);
+		daemon_collection_stop(d, NULL);
 		answer(d, c->request_id, c->verb, EC_OK, "collection stopped: %u pairs", d->collection.n);
-		daemon_log(d, "endocald: %s", d->calib_message);
 		return;
 	case BUS_CMD_CLEAR:
 		daemon_collection_clear(d);

@@ -10,6 +10,7 @@
  *   daemon_cmd.c     commands and their answers, worker results, the saved calibration
  *   daemon_status.c  ENDOCAL_STATUS, the sd_notify STATUS line, the broken-bus remedy
  *   daemon_check.c   the live check of the calibration in force (ENDOCAL_CHECK, recheck)
+ *   daemon_progress.c  ENDOCAL_PROGRESS: estimates submitted, published; auto-stop
  *   daemon_log.c     log lines and the log thread
  */
 #ifndef ENDOCAL_DAEMON_INTERNAL_H
@@ -114,6 +115,17 @@ void daemon_check_recheck(struct daemon *d, int64_t request_id, int verb, int64_
 void daemon_check_tick(struct daemon *d, int64_t now);
 /* "" while the calibration holds (or none is checked), else why not (for the status). */
 const char *daemon_check_problem(const struct daemon *d);
+
+/* ---- daemon_progress.c ---- */
+
+/* From the tick: submits an estimate when one is due and the progress worker is idle. */
+void daemon_progress_tick(struct daemon *d, int64_t now);
+/* The progress worker's fd was readable: publishes the estimate (and auto-stops). */
+void daemon_handle_progress(struct daemon *d, int64_t now);
+/* A collection starts (request_id of its command) or stops. */
+void daemon_progress_start(struct daemon *d, int64_t request_id, int64_t now);
+/* Stops the collection (STOP_COLLECT and auto-stop); why goes to the status and log. */
+void daemon_collection_stop(struct daemon *d, const char *why);
 
 /* ---- daemon_status.c ---- */
 

@@ -354,6 +354,7 @@ void daemon_handle_vision(struct daemon *d, int64_t now)
 		}
 		d->count.poses++;
 		daemon_check_corners(d, (int64_t)r->frame.sequence, r->res.n_corners, (const float(*)[2])r->res.corner_px);
+		d->last_pose_ns = now;
 		const struct ec_pose *E = &r->res.T_camera_from_grid;
 		if (sync_push_camera(&d->sync, r->frame.t_mono_ns, r->frame.sequence, E) == EC_OK && d->collecting &&
 		    d->n_eye < CALWORKER_LOG_EYE &&

@@ -55,4 +55,11 @@ void client_health_json(struct json_writer *w, const struct bus_tracker_health *
 
 void client_close(struct client *c);
 
+/* ENDOCAL_PROGRESS for people (progress_view.c): one line with the pairs, a bar of the
+ * predicted error toward its acceptance limit, the coverage with a map of the axis
+ * cells, READY, and the advice. tty: redraws the line in place ("\r", erase to the end
+ * of the line, no newline); else one plain line per message. json: one JSON object
+ * per line instead. */
+void progress_view_print(const struct bus_progress *m, int tty, int json, FILE *f);
+
 #endif

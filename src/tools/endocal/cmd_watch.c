@@ -9,6 +9,9 @@
  *   pair,t,sequence,collected,Hqw,Hqx,Hqy,Hqz,Hx,Hy,Hz,Eqw,Eqx,Eqy,Eqz,Ex,Ey,Ez
  *   status,tracker_state,camera_state,tracker_hz,camera_hz,pair_hz,pairs_collected
  *   result,request_id,status,message
+ *   progress,pairs,motions,rot_err_deg,trans_err_mm,coverage,ready,"advice"   (with all)
+ * --channel progress shows ENDOCAL_PROGRESS for people instead (progress_view.c): one
+ * redrawing line on a terminal, plain lines otherwise, JSON lines with --json.
  * --stamp appends the CLOCK_MONOTONIC time (s) at which the line's message was received,
  * so that the delay from a frame's time to its delivery can be measured on the host.
  * Options: --lcm-url URL. Exit 0 (1 when the bus cannot be opened, 2 usage).
@@ -18,6 +21,7 @@
 #include <stdlib.h>
 #include <string.h>
 #include <time.h>
+#include <unistd.h>
 
 #include "cli.h"
 #include "client.h"
@@ -26,6 +30,7 @@
 static volatile sig_atomic_t watch_stop;
 static long watch_lines, watch_max;
 static int watch_stamp;
+static int watch_view, watch_json;   /* --channel progress: the people's view */
 
 /* ",t_recv" when --stamp, then the end of the line */
 static void eol(void)
@@ -102,6 +107,17 @@ static void on_msg(void *ctx, int status, const void *msg)
 		eol();
 		line_done();
 		break;
+	case BUS_T_PROGRESS:
+		if (watch_view) {
+			progress_view_print(&m->progress, isatty(fileno(stdout)), watch_json, stdout);
+		} else {
+			printf("progress,%d,%d,%.6g,%.6g,%.4f,%d,\"%s\"", m->progress.pairs, m->progress.motions,
+			       m->progress.predicted_rot_err_deg, m->progress.predicted_trans_err_mm, m->progress.coverage,
+			       m->progress.ready, m->progress.advice);
+			eol();
+		}
+		line_done();
+		break;
 	default:
 		break;
 	}
@@ -133,7 +149,7 @@ static int cmd_watch(int argc, char **argv)
 				return 2;
 			}
 		} else {
-			fprintf(stderr, "usage: endocal watch [--channel tracker|camera|pair|status|result|all] [--count N]"
+			fprintf(stderr, "usage: endocal watch [--channel tracker|camera|pair|status|result|progress|all] [--count N]"
 					" [--duration S] [--stamp] [--lcm-url URL]\n");
 			return !strcmp(argv[i], "--help") ? 0 : 2;
 		}
@@ -143,7 +159,9 @@ static int cmd_watch(int argc, char **argv)
 		enum bus_type type;
 	} chans[] = {{"tracker", BUS_CH_TRACKER, BUS_T_TRACKER}, {"camera", BUS_CH_CAMERA, BUS_T_CAMERA},
 		     {"pair", BUS_CH_PAIR, BUS_T_PAIR},          {"status", BUS_CH_STATUS, BUS_T_STATUS},
-		     {"result", BUS_CH_RESULT, BUS_T_RESULT}};
+		     {"result", BUS_CH_RESULT, BUS_T_RESULT},    {"progress", BUS_CH_PROGRESS, BUS_T_PROGRESS}};
+	watch_view = !strcmp(channel, "progress");
+	watch_json = c.json;
 	if (bus_open(&c.bus, c.url) != EC_OK) {
 		fprintf(stderr, "endocal watch: cannot open LCM at '%s'\n", c.url);
 		return 1;
@@ -155,7 +173,7 @@ static int cmd_watch(int argc, char **argv)
 			any = 1;
 		}
 	if (!any) {
-		fprintf(stderr, "endocal watch: --channel '%s': tracker, camera, pair, status, result or all\n", channel);
+		fprintf(stderr, "endocal watch: --channel '%s': tracker, camera, pair, status, result, progress or all\n", channel);
 		bus_close(&c.bus);
 		return 2;
 	}
@@ -169,6 +187,8 @@ static int cmd_watch(int argc, char **argv)
 		if (duration > 0 && (double)(t.tv_sec - t0.tv_sec) + (double)(t.tv_nsec - t0.tv_nsec) * 1e-9 >= duration)
 			break;
 	}
+	if (watch_view && isatty(fileno(stdout)))
+		putchar('\n');   /* leave the redrawn line */
 	bus_close(&c.bus);
 	return 0;
 }
