@@ -7,7 +7,11 @@
 #     within 1 ms of the reply's last byte): serial transfer + driver + publish + LCM;
 #   - CPU of the daemon (all its threads: loop, vision worker, renderer, LCM) and of
 #     the emulator, from /proc/PID/stat, in % of one core;
-#   - the rates reached (status message).
+#   - the rates reached (status message);
+# once with ENDOCAL_PROGRESS off (collect.progress_hz = 0), at its default 1 Hz, and at
+# 10 Hz (estimates back to back: the worst case for the loop), so that the latency rows
+# show what the progress worker costs the loop; and the cost of one progress estimate
+# at 100, 500 and 1024 pairs (tests/bench_progress.c: the daemon's progress worker).
 # Prints a table and writes it to docs/bench-daemon.md with $ENDOCAL_MACHINE.
 set -eu
 here=$(cd "$(dirname "$0")" && pwd)
@@ -63,10 +67,20 @@ R_label="| measure" R_med="| tracker frame -> LCM delivery, median" R_p99="| ...
 R_minmax="| ... min / max" R_n="| messages measured" R_dcpu="| endocald CPU, all threads (% of one core)"
 R_scpu="| polaris-sim CPU" R_rates="| rates at the end: tracker / camera / pairs"
 R_drops="| pairs dropped: no tracker / too fast / no grid or worker busy" R_sep="|---"
-run "normal scheduling"
+run "progress off" --set collect.progress_hz=0
+run "progress 1 Hz" --set collect.progress_hz=1
+run "progress 10 Hz" --set collect.progress_hz=10
 if chrt -f 10 true 2>/dev/null; then
-	run "loop thread SCHED_FIFO 10" --set tracker.rt_priority=10
+	run "progress 1 Hz, loop SCHED_FIFO 10" --set tracker.rt_priority=10
 fi
+# one progress estimate against the pairs collected
+gcc -O2 -g -std=c11 -Wall -Wextra -Werror -I"$top/include" -D_GNU_SOURCE "$top/tests/bench_progress.c" \
+	"$build/libendocal.a" $(pkg-config --libs opencv4 lcm libserialport libsystemd) -lstdc++ -lpthread -lm \
+	-o "$WORK/bench_progress" || fail "bench_progress does not build"
+"$WORK/bench_progress" 100 500 1024 >"$WORK/progress.txt" || fail "bench_progress failed"
+ptable="| pairs | motions after gate | CPU per estimate, median (min) | wall, median |
+|---|---|---|---|
+$(awk '{ printf "| %s | %s | %s ms (%s) | %s ms |\n", $1, $6, $2, $3, $4 }' "$WORK/progress.txt")"
 table="$R_label |
 $R_sep|
 $R_med |
@@ -78,6 +92,8 @@ $R_scpu |
 $R_rates |
 $R_drops |"
 echo "$table"
+echo
+echo "$ptable"
 {
 	echo "# endocald: tracker-to-LCM latency and CPU"
 	echo
@@ -92,4 +108,14 @@ echo "$table"
 	echo "machine: ${ENDOCAL_MACHINE:-$(uname -srm)}"
 	echo
 	echo "$table"
+	echo
+	echo "## One ENDOCAL_PROGRESS estimate"
+	echo
+	echo "tests/bench_progress.c: the daemon's progress worker (nice 10) on synthetic hand-held sessions"
+	echo "at 15 Hz, seed 5, the daemon's default options; 7 estimates per size. CPU = the worker thread's"
+	echo "CPU time (what the estimate costs), wall = what it took on the shared machine (load average"
+	echo "$(cut -d' ' -f1-3 /proc/loadavg) at the end). An estimate longer than 1 / collect.progress_hz"
+	echo "lowers the progress rate (estimates are never queued); it never delays pairing (other thread)."
+	echo
+	echo "$ptable"
 } >"$top/docs/bench-daemon.md"

@@ -58,6 +58,7 @@ struct progworker_result {
 	int have_axes;                 /* guide_axes succeeded */
 	struct guide_axes axes;
 	double ms;                     /* wall time of the estimate */
+	double cpu_ms;                 /* CPU time of the worker thread for it */
 };
 
 struct progworker {

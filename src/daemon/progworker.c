@@ -20,6 +20,13 @@ static double now_ms(void)
 	return (double)ts.tv_sec * 1e3 + (double)ts.tv_nsec * 1e-6;
 }
 
+static double cpu_ms(void)
+{
+	struct timespec ts;
+	clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
+	return (double)ts.tv_sec * 1e3 + (double)ts.tv_nsec * 1e-6;
+}
+
 static void estimate(struct progworker *w)
 {
 	struct progworker_request *q = &w->req;
@@ -56,9 +63,10 @@ static void *run(void *arg)
 		if (w->stop)
 			break;
 		pthread_mutex_unlock(&w->mu);
-		double t0 = now_ms();
+		double t0 = now_ms(), c0 = cpu_ms();
 		estimate(w);
 		w->res.ms = now_ms() - t0;
+		w->res.cpu_ms = cpu_ms() - c0;
 		pthread_mutex_lock(&w->mu);
 		w->state = 2;
 		uint64_t one = 1;
