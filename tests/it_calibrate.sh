@@ -37,7 +37,7 @@ set +e
 "$bin" calibrate --viking "$top/tests/data/sksurgery-viking-18_36_09" --frames 10 --json >"$tmp/v.json" 2>"$tmp/v.err"
 rc=$?
 set -e
-[ $rc = 3 ] && jq -e '.verdict == "below limits" and (.verdict_reasons | test("inlier frames < 30"))' "$tmp/v.json" >/dev/null ||
+[ $rc = 3 ] && jq -e '.verdict == "below limits" and (.verdict_reasons | test("inlier frames < 60"))' "$tmp/v.json" >/dev/null ||
 	fail "viking: exit $rc, $(jq -c '{verdict, verdict_reasons}' "$tmp/v.json")"
 jq -e '.motions_used >= 10 and .frames == 10' "$tmp/v.json" >/dev/null || fail "viking motions"
 

@@ -102,6 +102,7 @@ jq -s '{n: length, ready: ([.[] | select(.ready)] | length), last: .[-1]}' "$WOR
 echo "roll progress: $(jq -c '{n, ready, pairs: .last.pairs, coverage: .last.coverage, advice: .last.advice}' "$WORK/roll.json")"
 jq -e '.n >= 5 and .ready == 0' "$WORK/roll.json" >/dev/null || fail "roll: ready reported (or too few messages)"
 jq -e '.last.advice | test("tilt")' "$WORK/roll.json" >/dev/null || fail "roll: advice does not name a tilt: $(jq -r .last.advice "$WORK/roll.json")"
+echo "roll advice seen: $(jq -r .advice "$WORK/roll.jsonl" | sort | uniq -c | tr '\n' ';')"
 set +e
 "$BIN/endocal" request calibrate --json >"$WORK/roll_result.json"
 rc=$?

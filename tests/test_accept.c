@@ -95,7 +95,7 @@ static void test_tight_limits_give_reasons(void **state)
 	few.he.inlier_frames = ACCEPT_MIN_FRAMES - 1;
 	assert_int_equal(accept_judge(&few, &l, NULL, &v), EC_OK);
 	assert_int_equal(v.failed, ACCEPT_FAIL_FRAMES);
-	assert_non_null(strstr(v.reasons, "29 inlier frames < 30"));
+	assert_non_null(strstr(v.reasons, "59 inlier frames < 60"));
 	few.he.inlier_frames = ACCEPT_MIN_FRAMES;
 	assert_int_equal(accept_judge(&few, &l, NULL, &v), EC_OK);
 	assert_int_equal(v.kind, ACCEPT_OK);

@@ -12,9 +12,11 @@
  * predicted error rests on the noise the refinement estimates from its own residuals,
  * and on few frames that estimate is far too small (synthetic sessions at 15 Hz,
  * seeds 1-6: at 3 pairs predicted 1.2 mm for a true error of 11 mm; at 10 pairs
- * predicted 4-26 mm for true 2-19 mm; from 30 pairs on predicted and true agree within
- * about a factor 2). 30 is also where the refinement starts to fit its full noise model
- * (handeye.h: the lever-arm term needs 30 inlier frames).
+ * predicted 4-26 mm for true 2-19 mm; at 30 pairs true up to 2x the prediction offline
+ * and 4x in the daemon (predicted 0.18 deg, true 0.75 deg: it_daemon_progress); at 45
+ * up to 1.3x; at 60 the prediction was at or above the true error on every seed). The
+ * refinement fits its full noise model from 30 inlier frames (handeye.h); 60 is where
+ * its prediction was measured to hold.
  * The predicted errors are those of the CGA frame refinement (handeye.h: the
  * Cramer-Rao bound of its noise model, what `calibrate` prints as "predicted error of
  * X"); the G spread is metrics.h's (what `calibrate --json` calls
@@ -34,7 +36,7 @@
 #define ACCEPT_DEFAULT_ROT_DEG 0.5
 #define ACCEPT_DEFAULT_TRANS_MM 1.5
 #define ACCEPT_DEFAULT_G_SPREAD_MM 5.0
-#define ACCEPT_MIN_FRAMES 30
+#define ACCEPT_MIN_FRAMES 60
 #define ACCEPT_TEXT_LEN 240
 
 struct accept_limits {

@@ -98,7 +98,7 @@
 #define DAEMON_LOG_FLUSH_MS 200      /* daemon_fini's wait for the log thread */
 #define DAEMON_CORNER_RING 8         /* detected corners of the latest images, for ENDOCAL_CHECK */
 #define DAEMON_AUTO_STOP_NS 2000000000LL  /* collect.auto_stop: ready for this long */
-#define DAEMON_GRID_LOST_NS 1000000000LL  /* no grid pose for this long: "grid not seen" */
+#define DAEMON_GRID_LOST_NS 3000000000LL  /* no grid pose (nor image) for this long: "grid not seen" */
 
 struct daemon_options {
 	const char *config_path;               /* re-read on SIGHUP; NULL: no file */
@@ -170,6 +170,8 @@ struct daemon {
 	int64_t ready_since_ns;                /* progress ready since (0: not ready) */
 	int64_t last_pose_ns;                  /* last grid pose found (0: never) */
 	uint64_t too_fast_at_progress;         /* sync.count.too_fast at the last estimate */
+	uint64_t poses_at_progress;            /* count.poses at the last estimate */
+	uint64_t no_grid_at_progress;          /* count.drops_no_grid at the last estimate */
 	uint64_t progress_published;
 	int have_result;
 	struct bus_result last;                /* the current calibration (has_x) */

@@ -2,9 +2,10 @@
  * daemon_progress.c — ENDOCAL_PROGRESS: while collecting, every 1 / collect.progress_hz
  * seconds the pairs so far are copied to the progress worker (progworker.h; a copy of
  * up to EC_MAX_FRAMES pairs, the only work done here), and each estimate it posts is
- * published with the advice completed from what the loop itself sees: no grid pose for
- * DAEMON_GRID_LOST_NS ("grid not seen"), pairs dropped as too fast since the previous
- * estimate ("hold still"). collect.auto_stop stops the collection once the estimates
+ * published with the advice completed from what the loop itself sees: "grid not seen"
+ * when no grid pose came since the previous estimate while images without a grid did
+ * (or no pose at all for DAEMON_GRID_LOST_NS), "hold still" when pairs were dropped as
+ * too fast since the previous estimate. collect.auto_stop stops the collection once the estimates
  * have said ready for DAEMON_AUTO_STOP_NS. Loop thread; nothing blocks or allocates.
  */
 #include "daemon_internal.h"
@@ -30,6 +31,8 @@ void daemon_progress_start(struct daemon *d, int64_t request_id, int64_t now)
 	d->progress_next_ns = now;   /* the first estimate at the next tick */
 	d->ready_since_ns = 0;
 	d->too_fast_at_progress = d->sync.count.too_fast;
+	d->poses_at_progress = d->count.poses;
+	d->no_grid_at_progress = d->count.drops_no_grid;
 }
 
 void daemon_collection_stop(struct daemon *d, const char *why)
@@ -95,14 +98,20 @@ void daemon_handle_progress(struct daemon *d, int64_t now)
 	}
 	m->ready = r->ready;
 	m->estimate_ms = r->ms;
+	/* not seen: images came since the last estimate but none had the grid, or no pose
+	 * at all for DAEMON_GRID_LOST_NS (a slow camera that sees the grid is not "not seen") */
+	int new_pose = d->count.poses > d->poses_at_progress;
+	int new_blank = d->count.drops_no_grid > d->no_grid_at_progress;
 	struct guide_state st = {
-		.grid_not_seen = d->last_pose_ns == 0 || now - d->last_pose_ns > DAEMON_GRID_LOST_NS,
+		.grid_not_seen = !new_pose && (new_blank || d->last_pose_ns == 0 || now - d->last_pose_ns > DAEMON_GRID_LOST_NS),
 		.too_fast = d->sync.count.too_fast > d->too_fast_at_progress,
 		.ready = r->ready,
 		.have_axes = r->have_axes,
 		.weakest_camera = r->axes.weakest_camera,
 	};
 	d->too_fast_at_progress = d->sync.count.too_fast;
+	d->poses_at_progress = d->count.poses;
+	d->no_grid_at_progress = d->count.drops_no_grid;
 	guide_advice(&st, m->advice, sizeof m->advice);
 	if (bus_publish_progress(&d->bus, BUS_CH_PROGRESS, m) != EC_OK)
 		d->count.publish_errors++;

@@ -6,7 +6,8 @@
  *
  * The bar: how far the predicted error is from its limit, the worse of rotation and
  * translation (r = max(rot / rot limit, trans / trans limit)): full at the limit
- * (r <= 1, ready), 1 / r of it above; empty with no estimate. The map: the hemisphere of
+ * (r <= 1 and ready; one short of full when under the limits but not ready: too few
+ * frames or the G spread), 1 / r of it above; empty with no estimate. The map: the hemisphere of
  * rotation axes as its cells (guide.h): '^' + the cap, the middle ring of 6, the
  * equatorial ring of 12, '#' covered, '.' not.
  */
@@ -69,6 +70,8 @@ void progress_view_print(const struct bus_progress *m, int tty, int json, FILE *
 	}
 	double r = fmax(m->predicted_rot_err_deg / m->accept_rot_deg, m->predicted_trans_err_mm / m->accept_trans_mm);
 	int fill = !isfinite(r) ? 0 : r <= 1 ? BAR : (int)lround(BAR / r);
+	if (!m->ready && fill == BAR)
+		fill = BAR - 1;   /* under the limits but not ready (too few frames, G spread) */
 	char bar[BAR + 1];
 	for (int k = 0; k < BAR; k++)
 		bar[k] = k < fill ? '#' : '-';
