@@ -38,6 +38,7 @@
 #define ACCEPT_DEFAULT_G_SPREAD_MM 5.0
 #define ACCEPT_MIN_FRAMES 60
 #define ACCEPT_TEXT_LEN 240
+#define ACCEPT_MSG_LEN (ACCEPT_TEXT_LEN + 160)   /* the message holds the reasons and more */
 
 struct accept_limits {
 	double rot_deg;       /* > 0, finite */
@@ -63,7 +64,7 @@ struct accept_verdict {
 	char reasons[ACCEPT_TEXT_LEN];/* the failed tests, "; "-separated, e.g.
 					 "predicted 2.1 mm > 1.5 mm; G spread 6.3 mm > 5 mm";
 					 "" when accepted */
-	char message[ACCEPT_TEXT_LEN];/* one sentence for people: "accepted: predicted 0.04 deg,
+	char message[ACCEPT_MSG_LEN]; /* one sentence for people: "accepted: predicted 0.04 deg,
 					 0.21 mm, G spread 0.8 mm (limits 0.5 deg, 1.5 mm, 5 mm)"
 					 or "below the acceptance limits: <reasons>; collect more
 					 motions: <the missing rotation>" */
