@@ -31,8 +31,10 @@
 
 #define THETA_T_RAD (15.0 * M_PI / 180.0)
 
-static struct vq_workspace ws;
-static float axes[VQ_MAX_POINTS][3];
+#define BENCH_MAX_AXES EC_MOTION_BUF   /* the axes of a 1024-frame session */
+static VQ_WORKSPACE_WITH(BENCH_MAX_AXES) wsb;
+#define ws (wsb.ws)
+static float axes[BENCH_MAX_AXES][3];
 static struct ec_quat frames[EC_MAX_FRAMES];
 
 static uint64_t rs = 0x1234567;
@@ -106,8 +108,8 @@ static double cpu_ms(void)
 }
 
 static struct select_ws sws;
-static struct ec_motion mot[VQ_MAX_POINTS];
-static uint32_t sel[VQ_MAX_POINTS];
+static struct ec_motion mot[BENCH_MAX_AXES];
+static uint32_t sel[BENCH_MAX_AXES];
 
 /* exhaustive pair rating on the same axes: one run, CPU time */
 static int run_exhaustive(const char *label, uint32_t m, double pairs)
@@ -121,7 +123,7 @@ static int run_exhaustive(const char *label, uint32_t m, double pairs)
 	struct select_exhaustive_report rep;
 	uint32_t n = 0;
 	double c0 = cpu_ms();
-	int rc = select_exhaustive(&sws, mot, m, fraction, sel, VQ_MAX_POINTS, &n, &rep, NULL);
+	int rc = select_exhaustive(&sws, mot, m, fraction, sel, BENCH_MAX_AXES, &n, &rep, NULL);
 	double c = cpu_ms() - c0;
 	if (rc != EC_OK) {
 		fprintf(stderr, "select_exhaustive: %s\n", ec_strerror(rc));
@@ -134,6 +136,8 @@ static int run_exhaustive(const char *label, uint32_t m, double pairs)
 
 int main(int argc, char **argv)
 {
+	if (vq_workspace_init(&ws, wsb.storage, sizeof wsb.storage) != EC_OK)
+		return 1;
 	int brute = 0, reps = 5, textbook = 0;
 	uint64_t seed = 1;
 	double pairs = 0;
@@ -160,12 +164,12 @@ int main(int argc, char **argv)
 		char label[64];
 		rs = 0x1234567;
 		if (!strncmp(argv[a], "uniform:", 8)) {
-			if (sscanf(argv[a] + 8, "%u:%u", &m, &nrs) != 2 || m > VQ_MAX_POINTS)
+			if (sscanf(argv[a] + 8, "%u:%u", &m, &nrs) != 2 || m > BENCH_MAX_AXES)
 				return 2;
 			m = uniform_axes(m);
 			snprintf(label, sizeof(label), "uniform on the hemisphere");
 		} else {
-			if (sscanf(argv[a], "%u:%u", &nf, &nrs) != 2 || nf > EC_MAX_FRAMES)
+			if (sscanf(argv[a], "%u:%u", &nf, &nrs) != 2 || nf > 1024)   /* all motions must fit in axes[] */
 				return 2;
 			m = session_axes(nf);
 			snprintf(label, sizeof(label), "%u frames", nf);

@@ -31,7 +31,7 @@ cmp -s "$tmp/a.json" "$tmp/b.json" || fail "same seed, different truth"
 cmp -s "$tmp/a.csv" "$tmp/c.csv" && fail "different seeds, same CSV"
 
 # bad options: exit 2, the option named, nothing written
-for args in "--frames 1" "--frames 1025" "--frames ten" "--seed -3" "--outliers 0.6" "--rate 0" \
+for args in "--frames 1" "--frames 4097" "--frames ten" "--seed -3" "--outliers 0.6" "--rate 0" \
 	"--time-offset-ms 2000" "--eye-noise-deg -1" "--hand-noise-mm inf" "--nonsense 3" "--frames"; do
 	rm -f "$tmp/x.csv" "$tmp/x.json"
 	set +e

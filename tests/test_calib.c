@@ -65,6 +65,22 @@ static void test_noise_free_exact_every_method(void **state)
 			 * beyond ~120 degrees these two go wrong or fail (cv_handeye.h); only
 			 * check that the failure is reported, not a crash or a NaN */
 			assert_true(rc == EC_OK || rc == EC_ENUMERIC);
+			if (rc == EC_OK) {
+				/* an answer must be a pose, reported with its error, on every frame */
+				assert_true(ec_pose_is_finite(r.X));
+				double qn = r.X.q.w * r.X.q.w + r.X.q.x * r.X.q.x + r.X.q.y * r.X.q.y + r.X.q.z * r.X.q.z;
+				assert_true(fabs(qn - 1) < 1e-9);
+				assert_int_equal(r.frames_used, 120);
+				assert_int_equal(r.method, (enum calib_method)m);
+				assert_true(r.have_truth);
+				assert_true(isfinite(r.truth.rot_err_deg) && r.truth.rot_err_deg >= 0 &&
+					    r.truth.rot_err_deg <= 180);
+				assert_true(isfinite(r.truth.trans_err_mm) && r.truth.trans_err_mm >= 0);
+				assert_double_equal(r.X_mat4[3], r.X.t.x, 1e-12);
+				assert_double_equal(r.X_mat4[11], r.X.t.z, 1e-12);
+				print_message("%s: OK, %.3g deg %.3g mm\n", calib_method_name((enum calib_method)m),
+					      r.truth.rot_err_deg, r.truth.trans_err_mm);
+			}
 			continue;
 		}
 		assert_int_equal(rc, EC_OK);
@@ -91,7 +107,8 @@ static void test_noisy_default_within_tolerance(void **state)
 	assert_true(r.gated);
 	assert_int_equal(r.codebook_size, VQ_DEFAULT_CODEBOOK);
 	assert_true(r.motions_used > VQ_DEFAULT_CODEBOOK / 2 && r.motions_used <= VQ_DEFAULT_CODEBOOK);
-	assert_true(r.he.linear.sv[7] <= r.he.linear.sv[6] && r.he.linear.cond >= 1);
+	/* the smallest singular values (the 2-D null space) separate from the rest */
+	assert_true(r.he.linear.sv[5] > 10 * r.he.linear.sv[6] && r.he.linear.cond >= 1);
 	assert_true(r.have_quality);
 	assert_true(r.spread.trans_rms_mm > 0 && r.spread.trans_rms_mm < 5);
 	assert_true(r.total_ms > 0);

@@ -100,9 +100,10 @@ static void check_exact(uint32_t frames, uint64_t seed, const struct handeye_opt
 	assert_true(ec_pose_trans_diff_mm(r.linear.X, X) < EXACT_MM);
 	assert_true(ec_pose_rot_diff_deg(r.X, X) < EXACT_ROT_DEG);
 	assert_true(ec_pose_trans_diff_mm(r.X, X) < EXACT_MM);
-	/* a 2-D null space: two tiny singular values, a clear gap to the sixth */
-	assert_true(r.linear.sv[7] <= r.linear.sv[6]);
+	/* a 2-D null space: two tiny singular values, a clear gap to the sixth (Eigen
+	 * returns them sorted, so sv[7] <= sv[6] needs no test) */
 	assert_true(r.linear.sv[6] < 1e-9 * r.linear.sv[0]);
+	assert_true(r.linear.sv[5] > 1e6 * r.linear.sv[6]);
 	assert_true(r.linear.sv[5] > 1e-3 * r.linear.sv[0]);
 	assert_double_equal(r.linear.cond, r.linear.sv[0] / r.linear.sv[5], 1e-12 * r.linear.cond);
 	/* the motor, the pose and the 4x4 agree */
@@ -161,6 +162,21 @@ static void test_exact_recovery(void **state)
 	check_exact(60, 11, &o);
 }
 
+/* sum over the motions M[0 .. n-1] of |e_rot|^2 / sr^2 + |e_t|^2 / st^2 at X */
+static double motion_cost(uint32_t n, struct ec_pose X, double sr, double st)
+{
+	double c = 0;
+	for (uint32_t k = 0; k < n; k++) {
+		struct ec_pose A, B;
+		double er[3], et[3];
+		assert_int_equal(ec_motion_poses(&S, &M[k], &A, &B), EC_OK);
+		handeye_residual(A, B, X, er, et);
+		c += (er[0] * er[0] + er[1] * er[1] + er[2] * er[2]) / (sr * sr) +
+		     (et[0] * et[0] + et[1] * et[1] + et[2] * et[2]) / (st * st);
+	}
+	return c;
+}
+
 static void test_noisy_within_tolerance(void **state)
 {
 	(void)state;
@@ -187,8 +203,20 @@ static void test_noisy_within_tolerance(void **state)
 		/* the estimated noise scales are of the order of the simulated noise */
 		assert_true(r.rot_sigma_rad > 0.05 * M_PI / 180 && r.rot_sigma_rad < 1.0 * M_PI / 180);
 		assert_true(r.trans_sigma_mm > 0.2 && r.trans_sigma_mm < 10);
-		/* the refinement lowers the weighted cost it minimizes */
-		assert_true(r.linear.sv[6] < r.linear.sv[5]);
+		/* the refinement lowers the weighted cost it minimizes: without trimming (one
+		 * set of motions, the scales it reports), sum |e_rot|^2 / s_r^2 + |e_t|^2 / s_t^2
+		 * at the refined X is below that at the linear X */
+		struct handeye_options ho;
+		handeye_options_default(&ho);
+		ho.robust = 0;
+		ho.refine_frames = 0;
+		struct handeye_result rr;
+		assert_int_equal(handeye_solve(&S, M, n, &ho, &rr), EC_OK);
+		assert_int_equal(rr.refined, 1);
+		double c_lin = motion_cost(n, rr.linear.X, rr.rot_sigma_rad, rr.trans_sigma_mm);
+		double c_ref = motion_cost(n, rr.X, rr.rot_sigma_rad, rr.trans_sigma_mm);
+		print_message("weighted cost: linear %.6g, refined %.6g\n", c_lin, c_ref);
+		assert_true(c_ref < c_lin);
 	}
 }
 

@@ -252,13 +252,14 @@ static void test_vq_selection(void **state)
 	assert_int_equal(select_vq(&ws, mo, m, &o, out, 64, &n), EC_OK);
 	assert_int_equal(n, ws.vq_result.n_selected);
 	assert_true(n > 50 && n <= 64);
-	static struct vq_workspace vw;
+	static VQ_WORKSPACE_WITH(2000) vw;
 	static struct vq_result vr;
-	assert_int_equal(vq_train(&vw, &mo[0].axis[0], sizeof(mo[0]), m, &o, &vr), EC_OK);
+	assert_int_equal(vq_workspace_init(&vw.ws, vw.storage, sizeof vw.storage), EC_OK);
+	assert_int_equal(vq_train(&vw.ws, &mo[0].axis[0], sizeof(mo[0]), m, &o, &vr), EC_OK);
 	assert_int_equal(vr.n_selected, n);
 	assert_memory_equal(vr.selected, out, sizeof(out[0]) * n);
 	for (uint32_t q = 0; q < n; q++)
-		assert_int_equal(ws.vq_result.nearest[ws.u.vq.cell[out[q]]], (int32_t)out[q]);
+		assert_int_equal(ws.vq_result.nearest[ws.u.vq.ws.cell[out[q]]], (int32_t)out[q]);
 	/* the selected axes are spread out: their closest pair is farther apart than the
 	 * closest pair of as many motions taken in array order (random axes) */
 	double vq_close = 0, seq_close = 0;
@@ -292,7 +293,7 @@ static void test_vq_selection(void **state)
 	mo[7].axis[0] = 2;
 	o.codebook_size = 64;
 	assert_int_equal(select_vq(&ws, mo, m, &o, out, 64, &n), EC_ENUMERIC);
-	assert_int_equal(ws.u.vq.bad_index, 7);
+	assert_int_equal(ws.u.vq.ws.bad_index, 7);
 	assert_int_equal(n, keep);
 }
 

@@ -17,9 +17,11 @@
 #define SCHEDULE_QUALITY 0.05 /* loose intermediate stages / principal splits: final
                                  distortion at most 5 % above the textbook schedule */
 
-static struct vq_workspace ws;
+static VQ_WORKSPACE_WITH(20000) wsb;   /* storage for the 20,000 axes of ax[] */
+#define ws (wsb.ws)
 static struct vq_result res, res2;
 static float ax[20000][3];
+static struct vq_index ix;
 
 static uint64_t rs;
 static double urand(void)
@@ -495,6 +497,15 @@ static void test_errors(void **state)
 	assert_int_equal(vq_train(&ws, &ax[0][0], st, 100, &b, &res), EC_ECAPACITY);
 	/* checked before the axes are read */
 	assert_int_equal(vq_train(&ws, &ax[0][0], st, VQ_MAX_POINTS + 1, &o, &res), EC_ECAPACITY);
+	assert_int_equal(ws.cap, 20000);
+	assert_int_equal(vq_train(&ws, &ax[0][0], st, 20001, &o, &res), EC_ECAPACITY);
+	static struct vq_workspace unbound;   /* no storage: nothing fits */
+	assert_int_equal(vq_train(&unbound, &ax[0][0], st, 1, &o, &res), EC_ECAPACITY);
+	assert_int_equal(vq_workspace_init(&unbound, wsb.storage, VQ_STORAGE_BYTES(1) - 1), EC_EARG);
+	assert_int_equal(vq_workspace_init(NULL, wsb.storage, sizeof wsb.storage), EC_EARG);
+	assert_int_equal(vq_workspace_init(&unbound, NULL, sizeof wsb.storage), EC_EARG);
+	assert_int_equal(vq_workspace_init(&unbound, wsb.storage + 3, VQ_STORAGE_BYTES(100) + 3), EC_OK);
+	assert_int_equal(unbound.cap, 100);   /* misaligned storage: aligned inside */
 	assert_int_equal(vq_train(&ws, &ax[0][0], st, 0, &o, &res), EC_ENUMERIC);
 	ax[37][1] = NAN;
 	assert_int_equal(vq_train(&ws, &ax[0][0], st, 100, &o, &res), EC_ENUMERIC);
@@ -584,8 +595,75 @@ static void test_cancel(void **state)
 	atomic_store(&cancel_flag, 0);
 }
 
+
+/* brute-force nearest codevector in double, ties to the lower index (vq.h's measure) */
+static uint32_t brute_nearest(const struct vq_workspace *w, double x, double y, double z, double *dot)
+{
+	uint32_t b = 0;
+	double bd = -1;
+	for (uint32_t j = 0; j < w->k; j++) {
+		double d = fabs(x * w->cw[j][0] + y * w->cw[j][1] + z * w->cw[j][2]);
+		if (d > bd) {
+			bd = d;
+			b = j;
+		}
+	}
+	*dot = bd;
+	return b;
+}
+
+/* The sphere index gives the exhaustive search's codevector for every axis: trained
+ * codebooks of several sizes, random unit axes of both signs, axes on the cubes' faces
+ * and on the equator, the codevectors themselves, and non-unit axes (scan fallback). */
+static void test_index_same_as_scan(void **state)
+{
+	(void)state;
+	static const uint32_t sizes[] = {1, 2, 7, 64, 500, VQ_MAX_CODEBOOK};
+	uint32_t n = 20000;
+	rs = 77;
+	for (uint32_t i = 0; i < n; i++)
+		set_axis(ax[i], urand() - 0.5, urand() - 0.5, urand() - 0.5);
+	for (size_t t = 0; t < sizeof(sizes) / sizeof(sizes[0]); t++) {
+		struct vq_opts o = opts(sizes[t], 3);
+		assert_int_equal(vq_train(&ws, &ax[0][0], sizeof(ax[0]), n, &o, &res), EC_OK);
+		assert_int_equal(vq_index_build(&ix, &ws), EC_OK);
+		assert_int_equal(ix.k, sizes[t]);
+		uint32_t bad = 0, probes = 0;
+		for (uint32_t q = 0; q < 60000; q++) {
+			double x = 2 * urand() - 1, y = 2 * urand() - 1, z = 2 * urand() - 1;
+			if (q % 3 == 1) /* on a face between cubes: a coordinate on the grid */
+				x = -1.0 + (double)(rs % (VQ_INDEX_G + 1)) * (2.0 / VQ_INDEX_G);
+			if (q % 5 == 2)
+				z = 0;
+			double nn = sqrt(x * x + y * y + z * z);
+			if (!(nn > 1e-3))
+				continue;
+			x /= nn, y /= nn, z /= nn;
+			double scale = q % 7 == 3 ? 1.7 : 1.0;   /* not unit: answered by the scan */
+			double d1, d2;
+			uint32_t a = vq_index_nearest(&ix, scale * x, scale * y, scale * z, &d1);
+			uint32_t b = brute_nearest(&ws, scale * x, scale * y, scale * z, &d2);
+			bad += a != b || d1 != d2;
+			probes++;
+		}
+		for (uint32_t j = 0; j < ws.k; j++) {   /* the codevectors themselves, and negated */
+			double d1, d2;
+			uint32_t a = vq_index_nearest(&ix, -ws.cw[j][0], -ws.cw[j][1], -ws.cw[j][2], &d1);
+			uint32_t b = brute_nearest(&ws, -ws.cw[j][0], -ws.cw[j][1], -ws.cw[j][2], &d2);
+			bad += a != b || d1 != d2;
+		}
+		print_message("K = %u: %u probes, %u cubes built, %u index entries, %u cubes scanning\n", ws.k,
+			      probes, ix.n_built, ix.n_entries, ix.n_full);
+		assert_int_equal(bad, 0);
+	}
+	assert_int_equal(vq_index_build(NULL, &ws), EC_EARG);
+	assert_int_equal(vq_index_build(&ix, NULL), EC_EARG);
+}
+
 int main(void)
 {
+	if (vq_workspace_init(&ws, wsb.storage, sizeof wsb.storage) != EC_OK)
+		return 1;
 	const struct CMUnitTest tests[] = {
 		cmocka_unit_test(test_defaults),
 		cmocka_unit_test(test_cells_and_selection),
@@ -600,6 +678,7 @@ int main(void)
 		cmocka_unit_test(test_motion_stride),
 		cmocka_unit_test(test_errors),
 		cmocka_unit_test(test_cancel),
+		cmocka_unit_test(test_index_same_as_scan),
 	};
 	return cmocka_run_group_tests(tests, NULL, NULL);
 }

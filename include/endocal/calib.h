@@ -69,6 +69,8 @@ enum calib_select {
 
 #define CALIB_DEFAULT_THETA_T_DEG 15.0
 #define CALIB_DEFAULT_EXHAUSTIVE_FRACTION 0.0   /* auto: about N_rs / 2 pairs */
+#define CALIB_DEFAULT_VQ_SAMPLE 4096            /* axes the LBG codebook is trained on */
+#define CALIB_MAX_VQ_SAMPLE 32768
 
 struct calib_options {
 	enum calib_method method;      /* default CALIB_CGA */
@@ -76,7 +78,10 @@ struct calib_options {
 	double theta_t_rad;            /* angle pre-selection, [0, pi/2) (default 15 deg) */
 	int gate;                      /* 1 (default): screw congruence gate */
 	struct ec_gate_options gate_opt;
-	struct vq_opts vq;             /* codebook size N_rs, epsilon, seed */
+	struct vq_opts vq;             /* codebook size N_rs, epsilon, seed (also of the sample) */
+	uint32_t vq_sample;            /* VQ: candidates the codebook is trained on, at least N_rs,
+					  at most CALIB_MAX_VQ_SAMPLE; 0 (default):
+					  CALIB_DEFAULT_VQ_SAMPLE */
 	double exhaustive_fraction;    /* best fraction of motion pairs kept, (0, 1]; 0 (default):
 					  N_rs / 2 pairs, so about as many motions as VQ */
 	struct handeye_options he;     /* CGA solver and refinement */
@@ -121,6 +126,8 @@ struct calib_report {
 	uint32_t frames_used;          /* frames given to OpenCV (OPENCV_*), else frames
 					  touched by the selected motions */
 	uint32_t codebook_size;        /* VQ: codewords trained (N_rs, or fewer) */
+	uint32_t vq_trained;           /* VQ: candidates in the training sample (all of them
+					  when they fit: then the selection is the full-data LBG's) */
 	uint32_t vq_iterations;
 	double vq_distortion;
 	struct handeye_result he;      /* CGA: linear and refined solutions, singular values */
@@ -134,17 +141,31 @@ struct calib_report {
 	double total_ms;               /* motions + gate + select + solve (quality excluded) */
 };
 
-/* Scratch and buffers of one calibration; large: keep it static. */
+/* Scratch and buffers of one calibration; keep it in static storage. Its size does not
+ * depend on the session: CALIB_WORK_BYTES at most (checked below), whatever the number
+ * of frames (up to EC_MAX_FRAMES) and motions (up to EC_MAX_MOTIONS, never all stored). */
 struct calib_work {
-	struct ec_motion motion[EC_MAX_MOTIONS];
-	struct ec_motion chosen[EC_MAX_MOTIONS];
+	struct ec_scan scan;           /* the frames by coordinate, the gate (460 KiB) */
+	struct ec_motion row[EC_MAX_FRAMES];   /* one row (i, i+1 .. N-1) of candidates */
+	struct ec_motion sample[CALIB_MAX_VQ_SAMPLE];   /* VQ training sample (640 KiB) */
+	struct select_ws sel;          /* LBG on the sample / exhaustive rating (5.6 MiB) */
+	struct vq_index index;         /* nearest codevector on the sphere (8.1 MiB) */
+	double best_dot[VQ_MAX_CODEBOOK];
+	struct ec_motion best[VQ_MAX_CODEBOOK];   /* per cell the candidate nearest it */
+	uint32_t sel_index[SELECT_MAX_MOTIONS];
+	uint32_t trained;
+	/* the stored motions: the selected ones, or the candidates of sessions of at most
+	 * 16 CALIB_DEFAULT_VQ_SAMPLE pairs (VQ) or of ALL, EXHAUSTIVE, TEMPORAL (10 MiB) */
+	struct ec_motion chosen[EC_MOTION_BUF];
 	uint32_t frame[EC_MAX_FRAMES];
 	uint32_t refine_frame[EC_MAX_FRAMES];
 	uint8_t frame_used[EC_MAX_FRAMES];
-	uint32_t index[EC_MAX_MOTIONS];
-	struct select_ws sel;          /* VQ and exhaustive-rating scratch, VQ result */
+	uint8_t used[EC_MAX_FRAMES];   /* frames of the candidates */
 	struct calib_report report;   /* built here, copied to the caller's on success */
 };
+
+#define CALIB_WORK_BYTES (26u << 20)   /* 26 MiB (25.0 today) */
+_Static_assert(sizeof(struct calib_work) <= CALIB_WORK_BYTES, "calib_work grew: say so in calib.h");
 
 /*
  * Runs the calibration of session s with options opt (NULL: defaults) into *out.

@@ -236,7 +236,7 @@ struct handeye_result {
  * (refine_frames) or over the motions. opt NULL means defaults.
  * Returns EC_OK, or
  *   EC_EARG      NULL s/m/out, a motion index >= s->n or i == j, invalid options
- *   EC_ECAPACITY n > EC_MAX_MOTIONS
+ *   EC_ECAPACITY n > EC_MOTION_BUF
  *   EC_ENUMERIC  any degenerate case of handeye_accum_solve, a non-finite pose, or a
  *                refinement left with fewer than 2 inlier motions (3 inlier frames for
  *                the frame refinement) or a non-finite X or G

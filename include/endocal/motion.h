@@ -6,10 +6,14 @@
  * (i, j), i < j, is A = H_j^-1 H_i (marker frame) and B = E_j E_i^-1 (camera frame),
  * so that A X = X B.
  *
- * Storage: a session holds at most EC_MAX_FRAMES pairs, so at most EC_MAX_MOTIONS
- * motions. A motion is stored compactly by its frame indices plus the rotation axis
- * and angle of A (what selection needs); the poses A and B are recomputed from the
- * session when the solver needs them, so 523,776 motions take 8 MiB, not 100.
+ * Storage: a session holds at most EC_MAX_FRAMES pairs (4096: two minutes at 30 fps,
+ * 500 KiB), so at most EC_MAX_MOTIONS motions (8,386,560). They are never all stored:
+ * the calibration generates them from the frames in each pass (ec_scan_* below), and
+ * stores only a sample and the selected ones. A stored motion is its frame indices
+ * plus the rotation axis and angle of A (20 bytes; what selection needs); the poses A
+ * and B are recomputed from the session when the solver needs them. Arrays of stored
+ * motions given to one call hold at most EC_MOTION_BUF (the all-motions selection of a
+ * 1024-frame session: 10 MiB).
  */
 #ifndef ENDOCAL_MOTION_H
 #define ENDOCAL_MOTION_H
@@ -18,8 +22,9 @@
 
 #include "endocal/rigid.h"
 
-#define EC_MAX_FRAMES 1024
+#define EC_MAX_FRAMES 4096
 #define EC_MAX_MOTIONS ((EC_MAX_FRAMES * (EC_MAX_FRAMES - 1)) / 2)
+#define EC_MOTION_BUF 524288   /* most stored motions one call takes (>= 1024 * 1023 / 2) */
 
 /* One synchronized sample: both poses at the same instant. */
 struct ec_pair {
@@ -123,5 +128,73 @@ void ec_gate_options_default(struct ec_gate_options *o);
  * residuals over the motions (about 2 ms for 33,000 motions); ~75 KiB of stack. */
 int ec_motion_gate(const struct ec_session *s, struct ec_motion *m, uint32_t *n,
 		   const struct ec_gate_options *opt, struct ec_gate_report *rep);
+
+/* ---- motions generated on the fly (src/core/motion_scan.c) ------------------------ */
+
+/*
+ * The pre-selection and the gate of every motion (i, j), i < j, computed from the frames
+ * when needed instead of from a stored array: what the calibration does for sessions of
+ * any length in flat memory (calib.h). ec_scan_init prepares the frames (by coordinate,
+ * for the row loop) and the gate from samples:
+ *   tolerances  the robust scales of ec_motion_gate over an evenly strided sample of at
+ *               most EC_GATE_SAMPLES pairs (those that pass the pre-selection), so for
+ *               sessions of at most 4096 pairs (91 frames) exactly ec_motion_gate's;
+ *   consensus   per frame, its motions with at most EC_GATE_FRAME_SAMPLES partners
+ *               evenly spread over the other frames (all partners up to 65 frames):
+ *               the frame is dropped when more than frame_reject_frac of those that
+ *               pass the pre-selection fail a screw test (ec_motion_gate's rule on all
+ *               its motions; a gross outlier fails nearly all, a good frame few).
+ * The angle test is made without an arc tangent: the half-angle difference
+ * atan2(y, x) (x >= 0 here) lies in [lo, hi] iff x tan(lo) <= y <= x tan(hi).
+ * Classes of a motion, in the order they are tested: */
+#define EC_GATE_FRAME_SAMPLES 64
+
+enum ec_scan_class {
+	EC_SCAN_KEPT = 0,          /* a candidate: passed everything */
+	EC_SCAN_SMALL_ANGLE,       /* angle of A below theta_t */
+	EC_SCAN_NEAR_HALF_TURN,    /* within theta_t of 180 degrees */
+	EC_SCAN_ANGLE,             /* gate: the angle test failed */
+	EC_SCAN_D,                 /* gate: only the slide test failed */
+	EC_SCAN_FRAME,             /* gate: both passed, a frame of it was dropped */
+	EC_SCAN_N_CLASSES
+};
+
+struct ec_scan {
+	uint32_t n;                /* frames */
+	int gate;                  /* 1: the gate applies */
+	double c_small, c_half;    /* |w| bounds of the pre-selection (as ec_motion_build) */
+	double a_center, a_tol;    /* angle residual: center and tolerance, rad */
+	double t_lo, t_hi;         /* tan of the half-angle bounds; */
+	int lo_any, hi_any;        /* 1: that bound is beyond +-90 degrees (always met) */
+	double d_center, d_tol;    /* slide residual, mm */
+	uint8_t drop[EC_MAX_FRAMES];   /* frames dropped by the consensus */
+	/* the frames by coordinate: H rotation, H translation, E rotation, E translation */
+	double hw[EC_MAX_FRAMES], hx[EC_MAX_FRAMES], hy[EC_MAX_FRAMES], hz[EC_MAX_FRAMES];
+	double htx[EC_MAX_FRAMES], hty[EC_MAX_FRAMES], htz[EC_MAX_FRAMES];
+	double ew[EC_MAX_FRAMES], ex[EC_MAX_FRAMES], ey[EC_MAX_FRAMES], ez[EC_MAX_FRAMES];
+	double etx[EC_MAX_FRAMES], ety[EC_MAX_FRAMES], etz[EC_MAX_FRAMES];
+};
+
+/* Prepares sc for session s: pre-selection theta_t_rad as ec_motion_build, and the gate
+ * with options gate (NULL: no gate; the defaults are ec_gate_options_default's). rep
+ * (may be NULL) gets the medians, scales, tolerances and frames_dropped; its counts are
+ * left 0 (the pass over the motions makes them, ec_scan_row). Returns EC_OK, or
+ *   EC_EARG       NULL sc/s, theta_t_rad not in [0, pi/2), invalid gate options
+ *   EC_ECAPACITY  s->n > EC_MAX_FRAMES
+ *   EC_ENUMERIC   a pose invalid (ec_session_first_invalid), or fewer than 2 frames
+ * Cost: at most EC_GATE_SAMPLES + EC_GATE_FRAME_SAMPLES n motions (~6 ms for 4096 frames). */
+int ec_scan_init(struct ec_scan *sc, const struct ec_session *s, double theta_t_rad,
+		 const struct ec_gate_options *gate, struct ec_gate_report *rep);
+
+/* The class of motion (i, j) (i != j, both < sc->n; the motion is (min, max)); when kept
+ * and m is not NULL, *m is the motion as ec_motion_build makes it (axis, angle). */
+enum ec_scan_class ec_scan_pair(const struct ec_scan *sc, uint32_t i, uint32_t j, struct ec_motion *m);
+
+/* The motions (i, j) for j in [j0, j1) (i < j0 <= j1 <= sc->n): the kept ones, in order of
+ * j, into out (their angle_rad left 0 unless want_angle: it costs an arc tangent), and
+ * their count returned; count[c] += the motions of class c. Same classes as
+ * ec_scan_pair. */
+uint32_t ec_scan_row(const struct ec_scan *sc, uint32_t i, uint32_t j0, uint32_t j1, int want_angle,
+		     struct ec_motion *out, uint32_t count[EC_SCAN_N_CLASSES]);
 
 #endif

@@ -29,7 +29,7 @@
  *
  * All three write indices into the motion array m[], ascending, to out[] (capacity cap),
  * and their count to *n_out. Nothing is allocated, nothing printed; the workspace is the
- * caller's (keep it in static storage: about 33 MiB, shared by the three through a union)
+ * caller's (keep it in static storage: about 5.6 MiB, shared by the three through a union)
  * and must not be used by two calls at once. Out-parameters are untouched on failure.
  */
 #ifndef ENDOCAL_SELECT_H
@@ -43,6 +43,10 @@
 
 #define SELECT_DEFAULT_FRACTION 1e-4   /* exhaustive: share of all pairs kept */
 #define SELECT_HIST 65536              /* buckets of each rating histogram (private) */
+/* most motions select_vq and select_exhaustive take (the calibration hands select_vq its
+ * training sample and select_exhaustive its candidates; more than 65,536 motions would
+ * take the exhaustive rating hours) */
+#define SELECT_MAX_MOTIONS 65536
 
 struct select_exhaustive_report {
 	uint64_t pairs;       /* M (M - 1) / 2 rated pairs */
@@ -52,10 +56,10 @@ struct select_exhaustive_report {
 
 struct select_ws {
 	union {
-		struct vq_workspace vq;
+		VQ_WORKSPACE_WITH(SELECT_MAX_MOTIONS) vq;   /* u.vq.ws, bound by select_vq */
 		struct {   /* private to select_exhaustive */
-			float x[EC_MAX_MOTIONS], y[EC_MAX_MOTIONS], z[EC_MAX_MOTIONS];
-			uint8_t mark[EC_MAX_MOTIONS];
+			float x[SELECT_MAX_MOTIONS], y[SELECT_MAX_MOTIONS], z[SELECT_MAX_MOTIONS];
+			uint8_t mark[SELECT_MAX_MOTIONS];
 			uint32_t hist[SELECT_HIST];
 		} ex;
 	} u;
@@ -65,12 +69,12 @@ struct select_ws {
 /*
  * VQ selection: vq_train over the axes of m[0..n-1] (read in place), then the selected
  * motions, ascending. opts as for vq_train (NULL: defaults). ws->vq_result keeps the
- * codebook, cells and statistics of the run, and ws->u.vq.cell[k] the cell of motion k.
+ * codebook, cells and statistics of the run, and ws->u.vq.ws.cell[k] the cell of motion k.
  * Returns EC_OK, or
  *   EC_EARG       ws, m, out or n_out NULL, or an option invalid (see vq_train)
- *   EC_ECAPACITY  n > EC_MAX_MOTIONS, codebook_size > VQ_MAX_CODEBOOK, or more motions
+ *   EC_ECAPACITY  n > SELECT_MAX_MOTIONS, codebook_size > VQ_MAX_CODEBOOK, or more motions
  *                 selected than cap (cap >= min(n, codebook_size) always suffices)
- *   EC_ENUMERIC   n == 0, or an axis not finite or not unit (ws->u.vq.bad_index)
+ *   EC_ENUMERIC   n == 0, or an axis not finite or not unit (ws->u.vq.ws.bad_index)
  *   EC_ESTATE     cancelled through opts->cancel (see vq_train)
  */
 int select_vq(struct select_ws *ws, const struct ec_motion *m, uint32_t n,
@@ -95,7 +99,7 @@ int select_temporal(const struct ec_motion *m, uint32_t n, uint32_t *out, uint32
  * well under a millisecond for 500,000 motions).
  * Returns EC_OK, or
  *   EC_EARG       ws, m, out or n_out NULL, fraction not in (0, 1]
- *   EC_ECAPACITY  n > EC_MAX_MOTIONS, or more motions to return than cap (cap >= n
+ *   EC_ECAPACITY  n > SELECT_MAX_MOTIONS, or more motions to return than cap (cap >= n
  *                 always suffices)
  *   EC_ENUMERIC   n < 2 (no pair), or an axis not finite
  *   EC_ESTATE     cancelled (*cancel != 0; the arguments are checked first)

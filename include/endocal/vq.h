@@ -90,9 +90,11 @@
  *   and random splits; 360 M instead of 875 M instructions under callgrind; 28 times less
  *   than the exhaustive search; the cost is linear in the number of axes).
  *
- * Memory: all state lives in struct vq_workspace, which the caller owns (about 33 MiB for
- * EC_MAX_MOTIONS axes: keep it in static storage); nothing is allocated, nothing is
- * printed, no I/O. One workspace serves one call at a time.
+ * Memory: all state lives in struct vq_workspace and the storage bound to it, both the
+ * caller's (about 1.2 MiB plus VQ_STORAGE_BYTES(n), 70 bytes per axis: 2.4 MiB for the
+ * calibration's 16,384-axis sample, 36 MiB for half a million axes; keep them in static
+ * storage); nothing is allocated, nothing is printed, no I/O. One workspace serves one
+ * call at a time.
  */
 #ifndef ENDOCAL_VQ_H
 #define ENDOCAL_VQ_H
@@ -104,7 +106,7 @@
 #include "endocal/motion.h"
 
 #define VQ_MAX_CODEBOOK 1024              /* largest N_rs */
-#define VQ_MAX_POINTS EC_MAX_MOTIONS      /* largest number of axes (523,776) */
+#define VQ_MAX_POINTS (1u << 23)          /* largest number of axes of one training */
 #define VQ_MAX_HISTORY 8192               /* distortions recorded per training */
 #define VQ_DEFAULT_CODEBOOK 500
 #define VQ_DEFAULT_EPSILON 1e-4
@@ -157,32 +159,44 @@ struct vq_cellc {
 	float k1, k0;       /* sqrt(x) <= k1 x + k0 near the cell's typical distance */
 };
 
-/* largest number of axis slots: the axes plus the slack of the cell segments */
-#define VQ_MAX_SLOTS (VQ_MAX_POINTS + VQ_MAX_POINTS / 4 + 5 * (VQ_MAX_POINTS / 16) + 8 * VQ_MAX_CODEBOOK)
+/* Axis storage. The arrays indexed by axis or slot live in memory the caller binds to
+ * the workspace (vq_workspace_init), sized for the most axes it will train on: a
+ * calibration trains on a sample of a few thousand axes (calib.h), a benchmark on
+ * half a million, with the same code. Slots: the axes plus the slack of the cell
+ * segments. */
+#define VQ_SLOTS(n) ((size_t)(n) + (size_t)(n) / 4 + 5 * ((size_t)(n) / 16) + 8 * (size_t)VQ_MAX_CODEBOOK)
+#define VQ_SCRATCH(n) (2 * (size_t)(n) > VQ_SLOTS(n) ? 2 * (size_t)(n) : VQ_SLOTS(n))
+#define VQ_ALIGN16(b) (((size_t)(b) + 15) & ~(size_t)15)
+/* bytes of storage for n axes (14 arrays, each 16-byte aligned): about 70 n + 300 KiB */
+#define VQ_STORAGE_BYTES(n)                                                               \
+	(5 * VQ_ALIGN16(4 * VQ_SLOTS(n)) + VQ_ALIGN16(4 * VQ_SLOTS(n)) +                  \
+	 2 * VQ_ALIGN16(2 * VQ_SLOTS(n)) + VQ_ALIGN16(4 * VQ_SCRATCH(n)) +                \
+	 3 * VQ_ALIGN16(4 * (size_t)(n)) + 2 * VQ_ALIGN16(2 * (size_t)(n)) + 16)
 
 /* Scratch of vq_train. Its members are private to vq.c except those marked readable,
  * valid after a successful vq_train until the next call with the same workspace
- * (bad_index: after EC_ENUMERIC). */
+ * (bad_index: after EC_ENUMERIC). About 1.2 MiB of its own, plus the bound storage. */
 struct vq_workspace {
 	/* readable after success: */
-	uint16_t cell[VQ_MAX_POINTS];     /* cell[i]: codevector index of axis i */
+	uint16_t *cell;                   /* cell[i]: codevector index of axis i (in storage) */
 	uint32_t n_history;               /* entries in history[] (capped at VQ_MAX_HISTORY) */
 	double history[VQ_MAX_HISTORY];   /* mean d^2 after each Lloyd iteration's centroid step */
 	uint32_t history_k[VQ_MAX_HISTORY];   /* codebook size during that iteration */
 	uint32_t bad_index;   /* after EC_ENUMERIC: index of the first invalid axis */
+	uint32_t cap;         /* axes the bound storage holds (0: none bound) */
 
-	/* private: the axes in slots, grouped by cell (see vq.c) */
-	float px[VQ_MAX_SLOTS], py[VQ_MAX_SLOTS], pz[VQ_MAX_SLOTS];   /* sign-aligned axis */
-	float lb[VQ_MAX_SLOTS];           /* lower bound of d(axis, cw[j]), j not its cell nor sj2 */
-	uint32_t sid[VQ_MAX_SLOTS];       /* input index of the axis in the slot */
-	uint16_t scell[VQ_MAX_SLOTS];     /* its cell */
-	uint16_t sj2[VQ_MAX_SLOTS];       /* the runner-up codevector (its cell: none) */
-	float l2[VQ_MAX_SLOTS];           /* lower bound of d(axis, cw[sj2]) */
-	uint32_t slot_of[VQ_MAX_POINTS];  /* slot of input axis i */
-	uint32_t scratch[2 * VQ_MAX_POINTS];   /* doubtful slots, then grouped by cell; or the
-	                                          slots' destinations while regrouping */
-	uint32_t move_id[VQ_MAX_POINTS];  /* the moves of a step: input index, new cell */
-	uint16_t move_to[VQ_MAX_POINTS];
+	/* private: the axes in slots, grouped by cell (see vq_train.c), in the storage */
+	float *px, *py, *pz;              /* sign-aligned axis */
+	float *lb;                        /* lower bound of d(axis, cw[j]), j not its cell nor sj2 */
+	uint32_t *sid;                    /* input index of the axis in the slot */
+	uint16_t *scell;                  /* its cell */
+	uint16_t *sj2;                    /* the runner-up codevector (its cell: none) */
+	float *l2;                        /* lower bound of d(axis, cw[sj2]) */
+	uint32_t *slot_of;                /* slot of input axis i */
+	uint32_t *scratch;                /* doubtful slots (from 0), then grouped by cell (from
+	                                     cap); or the slots' destinations while regrouping */
+	uint32_t *move_id;                /* the moves of a step: input index, new cell */
+	uint16_t *move_to;
 	uint32_t seg[VQ_MAX_CODEBOOK + 1];    /* first slot of each cell; seg[K]: overflow */
 	uint32_t live[VQ_MAX_CODEBOOK];       /* slots in use from seg[a] on */
 	uint32_t n_ovf;                   /* axes in the overflow slots after seg[K] */
@@ -215,6 +229,20 @@ struct vq_workspace {
 	double p2;                        /* sum of |a|^2 over the axes */
 };
 
+/* Binds bytes of caller storage at storage (any alignment; VQ_STORAGE_BYTES(n) of it
+ * hold n axes) to ws, which then trains on up to ws->cap axes. The storage must outlive
+ * the workspace's use; nothing is allocated. Returns EC_OK, or EC_EARG (NULL, or too
+ * little storage for one axis), ws untouched then. */
+int vq_workspace_init(struct vq_workspace *ws, void *storage, size_t bytes);
+
+/* A workspace with storage for n axes in one object, for static storage:
+ *   static VQ_WORKSPACE_WITH(65536) w;  ...  vq_workspace_init(&w.ws, w.storage, sizeof w.storage); */
+#define VQ_WORKSPACE_WITH(n)                                                              \
+	struct {                                                                          \
+		struct vq_workspace ws;                                                   \
+		_Alignas(16) unsigned char storage[VQ_STORAGE_BYTES(n)];                  \
+	}
+
 /*
  * Trains the codebook on n unit axes and selects one axis per non-empty cell.
  * The axes are read as 3 floats at axes, axes + stride_bytes, ... (so an array of
@@ -228,7 +256,7 @@ struct vq_workspace {
  *   EC_EARG       ws, axes or out NULL; stride_bytes < 3 floats or not a multiple of
  *                 sizeof(float); codebook_size 0; epsilon or epsilon_split not finite
  *                 or <= 0; max_iter 0
- *   EC_ECAPACITY  n > VQ_MAX_POINTS, or codebook_size > VQ_MAX_CODEBOOK
+ *   EC_ECAPACITY  n > ws->cap (no storage bound: cap 0), or codebook_size > VQ_MAX_CODEBOOK
  *   EC_ENUMERIC   n == 0 (nothing to quantize), or an axis non-finite or not unit
  *                 (ws->bad_index names the first one)
  *   EC_ESTATE     cancelled: opts->cancel was set before the training ended (the
@@ -238,5 +266,62 @@ struct vq_workspace {
  */
 int vq_train(struct vq_workspace *ws, const float *axes, size_t stride_bytes, uint32_t n,
 	     const struct vq_opts *opts, struct vq_result *out);
+
+/* ---- assigning further axes to a trained codebook: a spatial index on the sphere ---- */
+
+/*
+ * The nearest codevector of an axis (largest |a . c|, ties to the lower index, the
+ * measure of vq_train) without scanning the codebook, for the calibration's one pass
+ * over all motions after training on a sample (calib.h).
+ * Index: the codebook as 2K points +-c on the unit sphere; the half space z >= 0 (an axis
+ * is first flipped there) cut into cubes of side 2/VQ_INDEX_G (grid VQ_INDEX_G x
+ * VQ_INDEX_G x VQ_INDEX_G / 2 over [-1, 1]^2 x [0, 1]); each cube that meets the unit
+ * sphere lists the points that can be nearest to SOME point of the cube: with m its
+ * centre, r its half diagonal and c0 the point nearest m, a point c can be nearest to a
+ * p in the cube only if |m - c| <= 2 r + |m - c0| (triangle inequality; for unit
+ * points the Euclidean nearest is the one of largest p . c, whatever |p|). The lists
+ * are built coarse to fine (cubes of side 1/8, then their 64 children from the parent's
+ * list), each when an axis first falls in it, and a look-up is one cube and a few dot
+ * products. The lists hold at most
+ * VQ_INDEX_ENTRIES entries; a cube whose list does not fit (or that the sphere misses,
+ * for an axis far from unit) falls back to the scan of all 2K points: slower, never
+ * wrong. Radii are widened by 1e-6 so that a rounding at a cube's face cannot lose a
+ * candidate. The result equals the exhaustive search in double (tests/test_vq.c).
+ */
+#define VQ_INDEX_G 128
+#define VQ_INDEX_CELLS (VQ_INDEX_G * VQ_INDEX_G * (VQ_INDEX_G / 2))
+#define VQ_INDEX_COARSE ((VQ_INDEX_G / 4) * (VQ_INDEX_G / 4) * (VQ_INDEX_G / 8))
+#define VQ_INDEX_ENTRIES (1u << 18)
+
+struct vq_index {
+	uint32_t k;                          /* codevectors */
+	double px[2 * VQ_MAX_CODEBOOK], py[2 * VQ_MAX_CODEBOOK], pz[2 * VQ_MAX_CODEBOOK];
+	                                     /* point 2j: c_j, 2j + 1: -c_j */
+	uint32_t off[VQ_INDEX_CELLS];        /* cube q lists entry[off[q] .. + len[q] - 1] */
+	uint16_t len[VQ_INDEX_CELLS];        /* 0: scan every point; 0xffff: not built yet */
+	uint16_t entry[VQ_INDEX_ENTRIES];    /* point indices, by distance from the cube centre */
+	float lo[VQ_INDEX_ENTRIES];          /* that distance minus the cube's radius (lower
+	                                        bound of the distance to any point of the cube) */
+	uint32_t coff[VQ_INDEX_COARSE];
+	uint16_t clen[VQ_INDEX_COARSE];
+	uint16_t centry[VQ_INDEX_ENTRIES];
+	uint32_t n_entries, n_centries;      /* entries in use */
+	uint32_t n_built, n_full;            /* fine cubes built; of those, scanning all points */
+};
+
+/* Prepares the index of the codebook that the last successful vq_train on ws produced
+ * (its double-precision codevectors); the cubes' lists are built when an axis first
+ * falls in them. Returns EC_OK, or EC_EARG (NULL, or ws holds no trained codebook).
+ * Cost: O(K) now, O(K) per coarse cube and O(parent list) per cube an axis reaches
+ * (hand-held sessions reach a few hundred). */
+int vq_index_build(struct vq_index *ix, const struct vq_workspace *ws);
+
+/* The codevector nearest the axis (x, y, z) (either sign), and |a . c| into *dot. The
+ * index serves unit axes (|a|^2 within 1e-6 of 1); any other non-zero axis is answered
+ * by the scan of the codebook (same answer, K dot products). Builds the axis' cube on
+ * first use (so ix is written: one thread per index). The list is scanned in order of
+ * distance from the cube centre and left once the next entry's lower bound exceeds the
+ * distance to the best point found: about 4 dot products per axis. */
+uint32_t vq_index_nearest(struct vq_index *ix, double x, double y, double z, double *dot);
 
 #endif

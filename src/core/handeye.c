@@ -339,7 +339,7 @@ int handeye_solve_frames(const struct ec_session *s, const struct ec_motion *m, 
 	}
 	if (!s || !m || !out || s->n > EC_MAX_FRAMES || !options_ok(opt))
 		return EC_EARG;
-	if (n > EC_MAX_MOTIONS)
+	if (n > EC_MOTION_BUF)
 		return EC_ECAPACITY;
 	if (cancel_requested(opt->cancel))
 		return EC_ESTATE;

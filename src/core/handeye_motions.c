@@ -147,8 +147,8 @@ int he_rms(const struct ec_session *s, const struct ec_motion *m, uint32_t n, ui
 int he_refine_motions(const struct ec_session *s, const struct ec_motion *m, uint32_t n, struct ec_pose X,
 		  const struct handeye_options *o, struct refine_out *out)
 {
-	/* one bit per motion: 64 KiB of stack at EC_MAX_MOTIONS */
-	uint64_t wb[(EC_MAX_MOTIONS + 63) / 64];
+	/* one bit per motion: 64 KiB of stack at EC_MOTION_BUF */
+	uint64_t wb[(EC_MOTION_BUF + 63) / 64];
 	uint32_t rounds = o->robust ? (o->robust_rounds ? o->robust_rounds : 1) : 1;
 	uint32_t iters = 0, inl = n;
 	struct scales sc = {1, 1};

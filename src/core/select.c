@@ -26,9 +26,12 @@ int select_vq(struct select_ws *ws, const struct ec_motion *m, uint32_t n,
 {
 	if (!ws || !m || !out || !n_out)
 		return EC_EARG;
-	if (n > EC_MAX_MOTIONS)
+	if (n > SELECT_MAX_MOTIONS)
 		return EC_ECAPACITY;
-	int rc = vq_train(&ws->u.vq, &m[0].axis[0], sizeof(m[0]), n, opts, &ws->vq_result);
+	int rc = vq_workspace_init(&ws->u.vq.ws, ws->u.vq.storage, sizeof(ws->u.vq.storage));
+	if (rc != EC_OK)
+		return rc;
+	rc = vq_train(&ws->u.vq.ws, &m[0].axis[0], sizeof(m[0]), n, opts, &ws->vq_result);
 	if (rc != EC_OK)
 		return rc;
 	const struct vq_result *r = &ws->vq_result;
@@ -139,7 +142,7 @@ int select_exhaustive(struct select_ws *ws, const struct ec_motion *m, uint32_t 
 		return EC_EARG;
 	if (!(fraction > 0 && fraction <= 1))
 		return EC_EARG;
-	if (n > EC_MAX_MOTIONS)
+	if (n > SELECT_MAX_MOTIONS)
 		return EC_ECAPACITY;
 	if (n < 2)
 		return EC_ENUMERIC;

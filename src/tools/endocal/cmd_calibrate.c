@@ -58,7 +58,9 @@ static void usage(FILE *f)
 		"  --select S            vq (default) | temporal | exhaustive | all\n"
 		"  --codebook N          VQ codebook size N_rs (default %d; fewer motions: fewer cells)\n"
 		"  --angle-threshold DEG angle pre-selection theta_t (default %.0f)\n"
-		"  --seed N              VQ split perturbation seed (default 1)\n"
+		"  --seed N              VQ split perturbation and sample seed (default 1)\n"
+		"  --vq-sample N         candidates the VQ codebook is trained on (default 4096, at\n"
+		"                        most 32768; all of them when fewer)\n"
 		"  --exhaustive-fraction F  best fraction of motion pairs kept by --select exhaustive\n"
 		"                        (default: about N_rs / 2 pairs)\n"
 		"  --no-gate             skip the screw congruence gate\n"
@@ -223,6 +225,7 @@ static int print_json(const struct calib_report *r, const struct calib_options *
 	if (r->select == CALIB_SELECT_VQ) {
 		json_kv_int(&w, "codebook_size", r->codebook_size);
 		json_kv_int(&w, "vq_iterations", r->vq_iterations);
+		json_kv_int(&w, "vq_trained", r->vq_trained);
 	}
 	if (r->method == CALIB_CGA) {
 		const struct handeye_result *h = &r->he;
@@ -325,7 +328,7 @@ int endocal_request_main(int argc, char **argv, const char *cmd, int verb);
 static int wants_offline(int argc, char **argv)
 {
 	static const char *const with_value[] = {"--method", "--select", "--codebook", "--angle-threshold", "--seed",
-						 "--exhaustive-fraction", "--length-scale", "--truth", "--frames",
+						 "--exhaustive-fraction", "--length-scale", "--truth", "--frames", "--vq-sample",
 						 "--selection", "--motions", "--theta-t", "--timeout", "--lcm-url",
 						 "--accept-rot", "--accept-trans", "--accept-g-spread"};
 	for (int i = 1; i < argc; i++) {
@@ -350,7 +353,7 @@ static int cmd_calibrate(int argc, char **argv)
 		return endocal_request_main(argc, argv, "calibrate", BUS_CMD_CALIBRATE);
 	enum { O_METHOD = 256, O_SELECT, O_CODEBOOK, O_ANGLE, O_SEED, O_EXH, O_NOGATE, O_NOREFINE, O_NOROBUST,
 	       O_LSCALE, O_TRUTH, O_JSON, O_VIKING, O_FRAMES, O_HAND, O_EYE, O_FORMAT, O_EYEINV, O_OFFSET, O_ESTIMATE,
-	       O_MAXGAP, O_ACC_ROT, O_ACC_TRANS, O_ACC_G };
+	       O_MAXGAP, O_ACC_ROT, O_ACC_TRANS, O_ACC_G, O_VQSAMPLE };
 	static const struct option longopts[] = {
 		{"method", required_argument, 0, O_METHOD},      {"select", required_argument, 0, O_SELECT},
 		{"codebook", required_argument, 0, O_CODEBOOK},  {"angle-threshold", required_argument, 0, O_ANGLE},
@@ -364,7 +367,7 @@ static int cmd_calibrate(int argc, char **argv)
 		{"offset-ms", required_argument, 0, O_OFFSET},   {"estimate-offset", no_argument, 0, O_ESTIMATE},
 		{"max-gap-ms", required_argument, 0, O_MAXGAP},
 		{"accept-rot", required_argument, 0, O_ACC_ROT}, {"accept-trans", required_argument, 0, O_ACC_TRANS},
-		{"accept-g-spread", required_argument, 0, O_ACC_G},
+		{"accept-g-spread", required_argument, 0, O_ACC_G}, {"vq-sample", required_argument, 0, O_VQSAMPLE},
 		{"help", no_argument, 0, 'h'},                   {0, 0, 0, 0},
 	};
 	struct calib_options o;
@@ -404,6 +407,11 @@ static int cmd_calibrate(int argc, char **argv)
 			if (parse_double("--seed", optarg, 0, 9007199254740992.0, &v) || v != floor(v))
 				return 2;
 			o.vq.seed = (uint64_t)v;
+			break;
+		case O_VQSAMPLE:
+			if (parse_double("--vq-sample", optarg, 1, CALIB_MAX_VQ_SAMPLE, &v) || v != floor(v))
+				return 2;
+			o.vq_sample = (uint32_t)v;
 			break;
 		case O_EXH:
 			if (parse_double("--exhaustive-fraction", optarg, 1e-9, 1, &o.exhaustive_fraction))

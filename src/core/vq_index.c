@@ -1,0 +1,204 @@
+/*
+ * vq_index.c — nearest codevector of an axis through a grid of cubes over the unit
+ * sphere (vq.h, "assigning further axes"): per cube the codevector points that can be
+ * nearest to some point of it, built coarse to fine.
+ *
+ * Why a list is complete: for p in the cube, m its centre and r its half diagonal,
+ * |p - m| <= r. With c0 the point nearest m and c the point nearest p,
+ * |m - c| <= |m - p| + |p - c| <= r + |p - c0| <= r + r + |m - c0|. So every point
+ * with |m - c| > 2 r + |m - c0| is never nearest for the cube, and the list keeps the
+ * rest. A child cube lies inside its parent, so its candidates are among the parent's
+ * (the nearest point of any p in the child is in the parent's list), including the
+ * point nearest the child's centre.
+ */
+#include <math.h>
+#include <string.h>
+
+#include "endocal/ec.h"
+#include "endocal/vq.h"
+
+#define G VQ_INDEX_G
+#define GC (VQ_INDEX_G / 4)            /* coarse grid: 4 x 4 x 4 children per cube */
+#define H (2.0 / G)                    /* side of a fine cube */
+#define HC (2.0 / GC)
+#define WIDEN 2e-6                     /* radius widening: roundings at the faces */
+#define SHELL 1e-5                     /* cubes within this of the unit sphere get a list */
+#define UNIT_TOL 1e-6                  /* | |a|^2 - 1 | served by the index */
+#define NONE UINT32_MAX
+
+/* Whether the cube [x0, x0 + h] x [y0, ...] x [z0, ...] comes within SHELL of the unit sphere. */
+static int meets_sphere(double x0, double y0, double z0, double h)
+{
+	double lo2 = 0, hi2 = 0;
+	double c[3] = {x0, y0, z0};
+	for (int k = 0; k < 3; k++) {
+		double a = c[k], b = c[k] + h;
+		double near = a > 0 ? a : b < 0 ? b : 0;
+		double far = fabs(a) > fabs(b) ? fabs(a) : fabs(b);
+		lo2 += near * near;
+		hi2 += far * far;
+	}
+	return sqrt(lo2) <= 1.0 + SHELL && sqrt(hi2) >= 1.0 - SHELL;
+}
+
+/* The points of from[0 .. n-1] (all 2K points when from is NULL) that can be nearest for
+ * the cube of corner (x0, y0, z0) and side h, appended to out at *used (cap entries),
+ * sorted by distance from the cube's centre, with that distance minus the radius in lo
+ * (when lo is not NULL). Returns their number, or NONE when they do not fit. */
+static uint32_t cube_list(const struct vq_index *ix, const uint16_t *from, uint32_t n, double x0, double y0,
+			  double z0, double h, uint16_t *out, float *lo, uint32_t *used, uint32_t cap)
+{
+	double mx = x0 + 0.5 * h, my = y0 + 0.5 * h, mz = z0 + 0.5 * h;
+	double m2 = mx * mx + my * my + mz * mz;
+	double r = 0.5 * h * sqrt(3.0) * (1 + 1e-9) + WIDEN;
+	double best = -HUGE_VAL;
+	for (uint32_t t = 0; t < n; t++) {
+		uint32_t q = from ? from[t] : t;
+		double d = mx * ix->px[q] + my * ix->py[q] + mz * ix->pz[q];
+		best = d > best ? d : best;
+	}
+	double d02 = m2 + 1.0 - 2.0 * best;
+	double d0 = sqrt(d02 > 0 ? d02 : 0) * (1 + 1e-9) + 1e-12;
+	double lim = 2.0 * r + d0, lim2 = lim * lim * (1 + 1e-9) + 1e-12;
+	uint32_t c = 0, base = *used;
+	for (uint32_t t = 0; t < n; t++) {
+		uint32_t q = from ? from[t] : t;
+		double d2 = m2 + 1.0 - 2.0 * (mx * ix->px[q] + my * ix->py[q] + mz * ix->pz[q]);
+		if (d2 > lim2)
+			continue;
+		if (base + c >= cap)
+			return NONE;
+		/* insertion by distance (lists are short) */
+		float l = 0;
+		if (lo) {
+			double d = sqrt(d2 > 0 ? d2 : 0) - r;
+			l = (float)((d > 0 ? d : 0) * (1 - 1e-6));
+		}
+		uint32_t k = c++;
+		while (lo && k > 0 && lo[base + k - 1] > l) {
+			out[base + k] = out[base + k - 1];
+			lo[base + k] = lo[base + k - 1];
+			k--;
+		}
+		out[base + k] = (uint16_t)q;
+		if (lo)
+			lo[base + k] = l;
+	}
+	*used += c;
+	return c;
+}
+
+int vq_index_build(struct vq_index *ix, const struct vq_workspace *ws)
+{
+	if (!ix || !ws || ws->k < 1 || ws->k > VQ_MAX_CODEBOOK)
+		return EC_EARG;
+	uint32_t K = ws->k;
+	ix->k = K;
+	for (uint32_t j = 0; j < K; j++) {
+		ix->px[2 * j] = ws->cw[j][0];
+		ix->py[2 * j] = ws->cw[j][1];
+		ix->pz[2 * j] = ws->cw[j][2];
+		ix->px[2 * j + 1] = -ws->cw[j][0];
+		ix->py[2 * j + 1] = -ws->cw[j][1];
+		ix->pz[2 * j + 1] = -ws->cw[j][2];
+	}
+	memset(ix->len, 0xff, sizeof(ix->len));
+	memset(ix->clen, 0xff, sizeof(ix->clen));
+	ix->n_entries = ix->n_centries = ix->n_built = ix->n_full = 0;
+	return EC_OK;
+}
+
+/* Builds fine cube q (and its parent when needed). */
+static void build_cube(struct vq_index *ix, uint32_t gx, uint32_t gy, uint32_t gz, uint32_t q)
+{
+	uint32_t np = 2 * ix->k;
+	double x0 = -1.0 + gx * H, y0 = -1.0 + gy * H, z0 = gz * H;
+	ix->n_built++;
+	ix->len[q] = 0;
+	if (!meets_sphere(x0, y0, z0, H)) {
+		ix->n_full++;
+		return;
+	}
+	uint32_t cx = gx / 4, cy = gy / 4, cz = gz / 4, p = (cz * GC + cy) * GC + cx;
+	if (ix->clen[p] == 0xffff) {
+		uint32_t before = ix->n_centries, got = NONE;
+		ix->coff[p] = before;
+		if (meets_sphere(-1.0 + cx * HC, -1.0 + cy * HC, cz * HC, HC))
+			got = cube_list(ix, NULL, np, -1.0 + cx * HC, -1.0 + cy * HC, cz * HC, HC, ix->centry, NULL,
+					&ix->n_centries, VQ_INDEX_ENTRIES);
+		if (got == NONE || got > 0xfffe) {
+			ix->n_centries = before;
+			got = 0;
+		}
+		ix->clen[p] = (uint16_t)got;
+	}
+	uint32_t before = ix->n_entries, got;
+	if (ix->clen[p] > 0)
+		got = cube_list(ix, ix->centry + ix->coff[p], ix->clen[p], x0, y0, z0, H, ix->entry, ix->lo,
+				&ix->n_entries, VQ_INDEX_ENTRIES);
+	else
+		got = cube_list(ix, NULL, np, x0, y0, z0, H, ix->entry, ix->lo, &ix->n_entries, VQ_INDEX_ENTRIES);
+	if (got == NONE || got > 0xfffe) {
+		ix->n_entries = before;
+		ix->n_full++;
+		return;
+	}
+	ix->off[q] = before;
+	ix->len[q] = (uint16_t)got;
+}
+
+uint32_t vq_index_nearest(struct vq_index *ix, double x, double y, double z, double *dot)
+{
+	if (z < 0) {
+		x = -x;
+		y = -y;
+		z = -z;
+	}
+	uint32_t b = 0, e = 0;
+	double n2 = x * x + y * y + z * z, mp = 0;
+	if (fabs(n2 - 1.0) <= UNIT_TOL) {
+		int gx = (int)((x + 1.0) * (G / 2)), gy = (int)((y + 1.0) * (G / 2)), gz = (int)(z * (G / 2));
+		gx = gx < 0 ? 0 : gx > G - 1 ? G - 1 : gx;
+		gy = gy < 0 ? 0 : gy > G - 1 ? G - 1 : gy;
+		gz = gz > G / 2 - 1 ? G / 2 - 1 : gz;
+		uint32_t q = ((uint32_t)gz * G + (uint32_t)gy) * G + (uint32_t)gx;
+		if (ix->len[q] == 0xffff)
+			build_cube(ix, (uint32_t)gx, (uint32_t)gy, (uint32_t)gz, q);
+		b = ix->off[q];
+		e = b + ix->len[q];
+		/* |p - m|, m the cube's centre: lo[] holds |m - c| - r, so |m - c| - |p - m| is
+		 * lo + (r - |p - m|) */
+		double ux = x - (-1.0 + (gx + 0.5) * H), uy = y - (-1.0 + (gy + 0.5) * H), uz = z - (gz + 0.5) * H;
+		double r = 0.5 * H * sqrt(3.0) * (1 + 1e-9) + WIDEN;
+		mp = r - sqrt(ux * ux + uy * uy + uz * uz) * (1 + 1e-9) - 1e-12;
+		mp = mp > 0 ? mp : 0;
+	}
+	uint32_t bp = 0;
+	double bd = -HUGE_VAL;
+	if (e > b) {
+		/* by distance from the centre: stop once no later entry can be nearer than the
+		 * best, |m - c| - r > |p - best| (squared, widened) */
+		for (uint32_t t = b; t < e; t++) {
+			double l = ix->lo[t] + mp;
+			if (t > b && l * l > (n2 + 1.0 - 2.0 * bd) * (1 + 1e-9) + 1e-12)
+				break;
+			uint32_t p = ix->entry[t];
+			double d = x * ix->px[p] + y * ix->py[p] + z * ix->pz[p];
+			if (d > bd || (d == bd && p < bp)) {
+				bd = d;
+				bp = p;
+			}
+		}
+	} else {
+		for (uint32_t p = 0; p < 2 * ix->k; p++) {
+			double d = x * ix->px[p] + y * ix->py[p] + z * ix->pz[p];
+			if (d > bd) {
+				bd = d;
+				bp = p;
+			}
+		}
+	}
+	if (dot)
+		*dot = bd;
+	return bp >> 1;
+}
