@@ -7,17 +7,27 @@
  * Stages (DESIGN.md, "The method"):
  *   motions   all N(N-1)/2 motions (i, j) of the session, A = H_j^-1 H_i,
  *             B = E_j E_i^-1, minus those whose rotation angle is below theta_t or
- *             within theta_t of 180 degrees (ec_motion_build)
- *   gate      screw congruence of A and B with data-derived tolerances and per-frame
- *             consensus (ec_motion_gate); optional (gate = 0 skips it)
- *   select    VQ: LBG codebook of N_rs axes, one real motion per cell (vq_train);
+ *             within theta_t of 180 degrees (as ec_motion_build), generated from the
+ *             frames on every pass, never all stored (ec_scan_*, motion.h); stage time
+ *             "motions" is ec_scan_init (the frames and the gate's samples)
+ *   gate      screw congruence of A and B with tolerances and per-frame consensus from
+ *             samples (ec_scan_init; optional, gate = 0 skips it); the tests run inside
+ *             the selection's passes, so stage "gate" is 0 except for TEMPORAL, which
+ *             stores its N - 1 motions and runs ec_motion_gate on them
+ *   select    VQ: LBG codebook of N_rs axes trained on a seeded sample of vq_sample
+ *             candidates, every candidate assigned to its nearest codevector through
+ *             the sphere index (vq_index_nearest), one real motion per cell, the one
+ *             nearest its codevector (with every candidate in the sample: vq_train's
+ *             own selection, the full-data LBG);
  *             TEMPORAL: the consecutive motions (i, i+1) only, as recorded, without
  *             the angle pre-selection (the naive baseline of the VQ paper; the gate
  *             still applies unless disabled);
  *             EXHAUSTIVE: the motions of the best-rated motion pairs by axis dot
  *             product (select.h, O(M^2): for comparison only; the best
  *             exhaustive_fraction of the pairs);
- *             ALL: every motion that passed the pre-selection and the gate
+ *             ALL: every motion that passed the pre-selection and the gate (at most
+ *             EC_MOTION_BUF: EC_ECAPACITY beyond, about 1024 frames; EXHAUSTIVE at most
+ *             SELECT_MAX_MOTIONS candidates)
  *   solve     CGA: the motor method on the selected motions + the refinement of X and G
  *             over the frames (handeye.h; every frame the gate kept unless
  *             refine_all_frames = 0); TSAI: Tsai-Lenz on the
@@ -28,7 +38,8 @@
  *             repetitions), the spread of G_i = H_i X E_i, and the error against a
  *             known X when one is given (metrics.h)
  *
- * Memory: every buffer is in the caller's struct calib_work (about 35 MiB: keep it in
+ * Memory: every buffer is in the caller's struct calib_work (25.0 MiB for any session up
+ * to EC_MAX_FRAMES frames, CALIB_WORK_BYTES checked by a static assert: keep it in
  * static storage); the CGA and TSAI paths allocate nothing. The OPENCV_* methods
  * allocate inside OpenCV: they are peers for comparison, not the product path.
  * Time: stage durations are measured with CLOCK_MONOTONIC (reading the clock is the
