@@ -644,6 +644,11 @@ static void test_index_same_as_scan(void **state)
 			uint32_t a = vq_index_nearest(&ix, scale * x, scale * y, scale * z, &d1);
 			uint32_t b = brute_nearest(&ws, scale * x, scale * y, scale * z, &d2);
 			bad += a != b || d1 != d2;
+			/* with a guess: the true answer, a random codevector, or none */
+			uint32_t hint = q % 3 == 0 ? b : q % 3 == 1 ? (uint32_t)(rs % ws.k) : UINT32_MAX;
+			double d3;
+			uint32_t c = vq_index_nearest_hint(&ix, scale * x, scale * y, scale * z, hint, &d3);
+			bad += c != b || fabs(d3 - d2) > 0;
 			probes++;
 		}
 		for (uint32_t j = 0; j < ws.k; j++) {   /* the codevectors themselves, and negated */

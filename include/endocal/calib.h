@@ -175,7 +175,7 @@ struct calib_work {
 	struct calib_report report;   /* built here, copied to the caller's on success */
 };
 
-#define CALIB_WORK_BYTES (26u << 20)   /* 26 MiB (25.0 today) */
+#define CALIB_WORK_BYTES (26u << 20)   /* 26 MiB (25.2 today) */
 _Static_assert(sizeof(struct calib_work) <= CALIB_WORK_BYTES, "calib_work grew: say so in calib.h");
 
 /*

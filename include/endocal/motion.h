@@ -173,6 +173,11 @@ struct ec_scan {
 	double htx[EC_MAX_FRAMES], hty[EC_MAX_FRAMES], htz[EC_MAX_FRAMES];
 	double ew[EC_MAX_FRAMES], ex[EC_MAX_FRAMES], ey[EC_MAX_FRAMES], ez[EC_MAX_FRAMES];
 	double etx[EC_MAX_FRAMES], ety[EC_MAX_FRAMES], etz[EC_MAX_FRAMES];
+	/* the same in float for the classification of the passes (4 motions per SSE
+	 * register), and the drop flags as lane masks */
+	float f[14][EC_MAX_FRAMES];
+	int32_t dropm[EC_MAX_FRAMES];
+	float fc_small, fc_half, ft_lo, ft_hi, fd_center, fd_tol;
 };
 
 /* Prepares sc for session s: pre-selection theta_t_rad as ec_motion_build, and the gate
@@ -187,7 +192,9 @@ int ec_scan_init(struct ec_scan *sc, const struct ec_session *s, double theta_t_
 		 const struct ec_gate_options *gate, struct ec_gate_report *rep);
 
 /* The class of motion (i, j) (i != j, both < sc->n; the motion is (min, max)); when kept
- * and m is not NULL, *m is the motion as ec_motion_build makes it (axis, angle). */
+ * and m is not NULL, *m is the motion as ec_motion_build makes it (axis, angle).
+ * Computed in float, operation by operation as the vector loop of ec_scan_row, so both
+ * always agree (the tolerances' and the consensus' samples use double). */
 enum ec_scan_class ec_scan_pair(const struct ec_scan *sc, uint32_t i, uint32_t j, struct ec_motion *m);
 
 /* The motions (i, j) for j in [j0, j1) (i < j0 <= j1 <= sc->n): the kept ones, in order of

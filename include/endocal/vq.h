@@ -280,8 +280,9 @@ int vq_train(struct vq_workspace *ws, const float *axes, size_t stride_bytes, ui
  * centre, r its half diagonal and c0 the point nearest m, a point c can be nearest to a
  * p in the cube only if |m - c| <= 2 r + |m - c0| (triangle inequality; for unit
  * points the Euclidean nearest is the one of largest p . c, whatever |p|). The lists
- * are built coarse to fine (cubes of side 1/8, then their 64 children from the parent's
- * list), each when an axis first falls in it, and a look-up is one cube and a few dot
+ * are built coarse to fine (cubes of side 1/4 from all points, their 64 children of side
+ * 1/16 from the parent's list, and theirs of side 1/64), each when an axis first falls
+ * in it, and a look-up is one cube and a few dot
  * products. The lists hold at most
  * VQ_INDEX_ENTRIES entries; a cube whose list does not fit (or that the sphere misses,
  * for an axis far from unit) falls back to the scan of all 2K points: slower, never
@@ -291,6 +292,7 @@ int vq_train(struct vq_workspace *ws, const float *axes, size_t stride_bytes, ui
 #define VQ_INDEX_G 128
 #define VQ_INDEX_CELLS (VQ_INDEX_G * VQ_INDEX_G * (VQ_INDEX_G / 2))
 #define VQ_INDEX_COARSE ((VQ_INDEX_G / 4) * (VQ_INDEX_G / 4) * (VQ_INDEX_G / 8))
+#define VQ_INDEX_TOP ((VQ_INDEX_G / 16) * (VQ_INDEX_G / 16) * (VQ_INDEX_G / 32))
 #define VQ_INDEX_ENTRIES (1u << 18)
 
 struct vq_index {
@@ -305,7 +307,12 @@ struct vq_index {
 	uint32_t coff[VQ_INDEX_COARSE];
 	uint16_t clen[VQ_INDEX_COARSE];
 	uint16_t centry[VQ_INDEX_ENTRIES];
-	uint32_t n_entries, n_centries;      /* entries in use */
+	uint32_t toff[VQ_INDEX_TOP];
+	uint16_t tlen[VQ_INDEX_TOP];
+	uint16_t tentry[VQ_INDEX_ENTRIES / 4];
+	uint32_t n_entries, n_centries, n_tentries;   /* entries in use */
+	double hs2[VQ_MAX_CODEBOOK];         /* per codevector: (half the line distance to the
+	                                        nearest other one)^2, rounded down */
 	uint32_t n_built, n_full;            /* fine cubes built; of those, scanning all points */
 };
 
@@ -323,5 +330,12 @@ int vq_index_build(struct vq_index *ix, const struct vq_workspace *ws);
  * distance from the cube centre and left once the next entry's lower bound exceeds the
  * distance to the best point found: about 4 dot products per axis. */
 uint32_t vq_index_nearest(struct vq_index *ix, double x, double y, double z, double *dot);
+
+/* The same with a guess: when the axis is nearer to codevector hint than half the
+ * distance from hint to every other codevector, hint is the answer (one dot product);
+ * else as vq_index_nearest. hint >= k: no guess. Same result as vq_index_nearest. The
+ * calibration passes the previous motion's codevector: motions (i, j), (i, j + 1) of
+ * a recorded trajectory mostly share a cell. */
+uint32_t vq_index_nearest_hint(struct vq_index *ix, double x, double y, double z, uint32_t hint, double *dot);
 
 #endif

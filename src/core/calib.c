@@ -195,11 +195,13 @@ static int scan_store(struct calib_work *w, struct ec_motion *out, uint32_t cap,
 	return EC_OK;
 }
 
-/* Per cell the candidate nearest its codevector (first in (i, j) order on ties). */
-static void keep_nearest(struct calib_work *w, const struct ec_motion *m)
+/* Per cell the candidate nearest its codevector (first in (i, j) order on ties); *hint:
+ * the previous motion's cell. */
+static void keep_nearest(struct calib_work *w, const struct ec_motion *m, uint32_t *hint)
 {
 	double dot;
-	uint32_t c = vq_index_nearest(&w->index, m->axis[0], m->axis[1], m->axis[2], &dot);
+	uint32_t c = vq_index_nearest_hint(&w->index, m->axis[0], m->axis[1], m->axis[2], *hint, &dot);
+	*hint = c;
 	if (dot > w->best_dot[c]) {
 		w->best_dot[c] = dot;
 		w->best[c] = *m;
@@ -287,17 +289,18 @@ static int select_vq_scan(struct calib_work *w, const struct calib_options *opt,
 	for (uint32_t c = 0; c < K; c++)
 		w->best_dot[c] = -1;
 	if (stored) {
+		uint32_t hint = UINT32_MAX;
 		for (uint32_t k = 0; k < nall; k++)
-			keep_nearest(w, &w->chosen[k]);
+			keep_nearest(w, &w->chosen[k], &hint);
 	} else {
-		uint32_t nc = 0;
+		uint32_t nc = 0, hint = UINT32_MAX;
 		for (uint32_t i = 0; i + 1 < N; i++) {
 			if (cancel_requested(cancel))
 				return EC_ESTATE;
 			uint32_t got = ec_scan_row(sc, i, i + 1, N, 0, w->row, count);
 			nc += got;
 			for (uint32_t k = 0; k < got; k++) {
-				keep_nearest(w, &w->row[k]);
+				keep_nearest(w, &w->row[k], &hint);
 				w->used[w->row[k].j] = 1;
 			}
 			if (got)

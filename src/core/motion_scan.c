@@ -18,6 +18,10 @@
 #include "endocal/motion.h"
 #include "robust_internal.h"
 
+#if defined(__SSE2__)
+#include <emmintrin.h>
+#endif
+
 /* what the pre-selection computed for the screw test and the axis */
 struct pre {
 	double w, aw;              /* scalar part of A (q_Hj* q_Hi), |w| */
@@ -92,37 +96,138 @@ static inline enum ec_scan_class screw_test(const struct ec_scan *sc, uint32_t i
 	return EC_SCAN_KEPT;
 }
 
-static inline void put_axis(const struct pre *p, uint32_t i, uint32_t j, int want_angle, struct ec_motion *m)
+/* ---- the float classification: one text for a scalar and a 4-lane vector ---------- */
+
+typedef float v4f __attribute__((vector_size(16)));
+typedef int32_t v4i __attribute__((vector_size(16)));
+
+static inline v4f ld4(const float *p)
 {
-	/* axis of the rotation with w >= 0, then flipped to z >= 0 (as ec_motion_build) */
-	double f = (p->w < 0 ? -1.0 : 1.0) / p->sa;
-	if (p->pz * f < 0)
-		f = -f;
-	m->i = (uint16_t)i;
-	m->j = (uint16_t)j;
-	m->axis[0] = (float)(p->px * f);
-	m->axis[1] = (float)(p->py * f);
-	m->axis[2] = (float)(p->pz * f);
-	m->angle_rad = want_angle ? (float)(2.0 * atan2(p->sa, p->aw)) : 0.0f;
+	v4f v;
+	memcpy(&v, p, sizeof v);
+	return v;
 }
 
-static enum ec_scan_class classify(const struct ec_scan *sc, uint32_t i, uint32_t j, int want_angle,
-				   struct ec_motion *m)
+static inline v4i ld4i(const int32_t *p)
 {
-	struct pre p;
-	enum ec_scan_class c = pre_select(sc, i, j, &p);
-	if (c != EC_SCAN_KEPT)
-		return c;
-	if (sc->gate) {
-		c = screw_test(sc, i, j, &p, NULL, NULL, NULL);
-		if (c != EC_SCAN_KEPT)
-			return c;
-		if (sc->drop[i] || sc->drop[j])
-			return EC_SCAN_FRAME;
+	v4i v;
+	memcpy(&v, p, sizeof v);
+	return v;
+}
+
+static inline v4f splat4(float x)
+{
+	v4f v = {x, x, x, x};
+	return v;
+}
+
+/* the frame arrays of sc->f[] */
+enum { F_HW, F_HX, F_HY, F_HZ, F_HTX, F_HTY, F_HTZ, F_EW, F_EX, F_EY, F_EZ, F_ETX, F_ETY, F_ETZ };
+
+static inline float s_abs(float a) { return fabsf(a); }
+static inline float s_sqrt(float a) { return sqrtf(a); }
+static inline float s_sel(int32_t m, float a, float b) { return m ? a : b; }
+static inline v4f v_abs(v4f a) { return (v4f)((v4i)a & 0x7fffffff); }
+static inline v4f v_sel(v4i m, v4f a, v4f b) { return (v4f)(((v4i)a & m) | ((v4i)b & ~m)); }
+static inline v4f v_sqrt(v4f a)
+{
+#if defined(__SSE2__)
+	return (v4f)_mm_sqrt_ps((__m128)a);
+#else
+	v4f r = {sqrtf(a[0]), sqrtf(a[1]), sqrtf(a[2]), sqrtf(a[3])};
+	return r;
+#endif
+}
+
+#define S_CMP(op, a, b) (-(int32_t)((a) op (b)))
+#define V_CMP(op, a, b) ((a) op (b))
+
+/* Classifies the motions (i, j) of the lanes: J(k) loads frame array k at the lanes' j,
+ * I(k) the value of frame i (broadcast), DROPJ the lanes' drop masks. Leaves the masks
+ * small, half, fang, fd, ffr, kept and the kept lanes' axis ox, oy, oz. */
+#define CLASSIFY(T, M, ABS, SQRT, SEL, CMP, ALLSET)                                          \
+	T wj = J(F_HW), xj = J(F_HX), yj = J(F_HY), zj = J(F_HZ);                            \
+	T w = wj * I(F_HW) + xj * I(F_HX) + yj * I(F_HY) + zj * I(F_HZ);                     \
+	T x = wj * I(F_HX) - xj * I(F_HW) - yj * I(F_HZ) + zj * I(F_HY);                     \
+	T y = wj * I(F_HY) + xj * I(F_HZ) - yj * I(F_HW) - zj * I(F_HX);                     \
+	T z = wj * I(F_HZ) - xj * I(F_HY) + yj * I(F_HX) - zj * I(F_HW);                     \
+	T aw = ABS(w), n2 = x * x + y * y + z * z;                                            \
+	M small = CMP(>, aw, sc->fc_small) | CMP(==, n2, 0.0f);                              \
+	M half = ~small & CMP(<, aw, sc->fc_half);                                           \
+	M pre = ~small & ~half;                                                               \
+	T sa = SQRT(n2);                                                                      \
+	M fang = pre & 0, fd = pre & 0, ffr = pre & 0, kept = pre;                            \
+	if (sc->gate) {                                                                       \
+		T cx = I(F_HY) * zj - I(F_HZ) * yj, cy = I(F_HZ) * xj - I(F_HX) * zj;         \
+		T cz = I(F_HX) * yj - I(F_HY) * xj;                                           \
+		T ax = x - 2.0f * cx, ay = y - 2.0f * cy, az = z - 2.0f * cz;                 \
+		T na = (I(F_HTX) - J(F_HTX)) * ax + (I(F_HTY) - J(F_HTY)) * ay +               \
+		       (I(F_HTZ) - J(F_HTZ)) * az;                                            \
+		T da = na / SEL(pre, sa, one);                                                \
+		da = SEL(CMP(<, w, 0.0f), -da, da);                                           \
+		T ewj = J(F_EW), exj = J(F_EX), eyj = J(F_EY), ezj = J(F_EZ);                 \
+		T bw = ewj * I(F_EW) + exj * I(F_EX) + eyj * I(F_EY) + ezj * I(F_EZ);         \
+		T bx = -ewj * I(F_EX) + exj * I(F_EW) - eyj * I(F_EZ) + ezj * I(F_EY);        \
+		T by = -ewj * I(F_EY) + exj * I(F_EZ) + eyj * I(F_EW) - ezj * I(F_EX);        \
+		T bz = -ewj * I(F_EZ) - exj * I(F_EY) + eyj * I(F_EX) + ezj * I(F_EW);        \
+		T sb = SQRT(bx * bx + by * by + bz * bz), wb = ABS(bw);                       \
+		T nb = (J(F_ETX) - I(F_ETX)) * bx + (J(F_ETY) - I(F_ETY)) * by +               \
+		       (J(F_ETZ) - I(F_ETZ)) * bz;                                            \
+		M bpos = CMP(>, sb, 0.0f);                                                    \
+		T db = SEL(bpos, nb / SEL(bpos, sb, one), zero);                              \
+		db = SEL(CMP(<, bw, 0.0f), -db, db);                                          \
+		T yy = sa * wb - aw * sb, xx = aw * wb + sa * sb;                             \
+		M angok = (sc->lo_any ? ALLSET : CMP(>=, yy, xx * sc->ft_lo)) &               \
+			  (sc->hi_any ? ALLSET : CMP(<=, yy, xx * sc->ft_hi));                \
+		M dok = CMP(<=, ABS(da - db - sc->fd_center), sc->fd_tol);                    \
+		M drop = DROPJ | sc->dropm[i];                                                \
+		fang = pre & ~angok;                                                          \
+		fd = pre & angok & ~dok;                                                      \
+		ffr = pre & angok & dok & drop;                                               \
+		kept = pre & angok & dok & ~drop;                                             \
+	}                                                                                     \
+	T f = SEL(CMP(<, w, 0.0f), -one, one) / SEL(pre, sa, one);                            \
+	f = SEL(CMP(<, z * f, 0.0f), -f, f);                                                  \
+	T ox = x * f, oy = y * f, oz = z * f;
+
+/* one motion, scalar float; returns its class and, when kept and m != NULL, *m */
+static enum ec_scan_class classify_f(const struct ec_scan *sc, uint32_t i, uint32_t j, int want_angle,
+				     struct ec_motion *m)
+{
+	const float one = 1.0f, zero = 0.0f;
+#define J(k) (sc->f[k][j])
+#define I(k) (sc->f[k][i])
+#define DROPJ (sc->dropm[j])
+	CLASSIFY(float, int32_t, s_abs, s_sqrt, s_sel, S_CMP, -1)
+#undef J
+#undef I
+#undef DROPJ
+	(void)zero;
+	if (small)
+		return EC_SCAN_SMALL_ANGLE;
+	if (half)
+		return EC_SCAN_NEAR_HALF_TURN;
+	if (fang)
+		return EC_SCAN_ANGLE;
+	if (fd)
+		return EC_SCAN_D;
+	if (ffr)
+		return EC_SCAN_FRAME;
+	(void)kept;
+	if (m) {
+		m->i = (uint16_t)i;
+		m->j = (uint16_t)j;
+		m->axis[0] = ox;
+		m->axis[1] = oy;
+		m->axis[2] = oz;
+		m->angle_rad = want_angle ? (float)(2.0 * atan2((double)sa, (double)aw)) : 0.0f;
 	}
-	if (m)
-		put_axis(&p, i, j, want_angle, m);
 	return EC_SCAN_KEPT;
+}
+
+static inline uint32_t popc4(v4i m)
+{
+	return (uint32_t)(-(m[0] + m[1] + m[2] + m[3]));
 }
 
 enum ec_scan_class ec_scan_pair(const struct ec_scan *sc, uint32_t i, uint32_t j, struct ec_motion *m)
@@ -132,15 +237,48 @@ enum ec_scan_class ec_scan_pair(const struct ec_scan *sc, uint32_t i, uint32_t j
 		i = j;
 		j = t;
 	}
-	return classify(sc, i, j, 1, m);
+	return classify_f(sc, i, j, 1, m);
 }
 
 uint32_t ec_scan_row(const struct ec_scan *sc, uint32_t i, uint32_t j0, uint32_t j1, int want_angle,
 		     struct ec_motion *out, uint32_t count[EC_SCAN_N_CLASSES])
 {
-	uint32_t k = 0;
-	for (uint32_t j = j0; j < j1; j++) {
-		enum ec_scan_class c = classify(sc, i, j, want_angle, &out[k]);
+	uint32_t k = 0, j = j0;
+	const v4f one = {1, 1, 1, 1}, zero = {0, 0, 0, 0};
+	const v4i allset = {-1, -1, -1, -1};
+	v4i nsm = {0, 0, 0, 0}, nhf = nsm, nan = nsm, nd = nsm, nfr = nsm;
+	for (; j + 4 <= j1; j += 4) {
+#define J(c) (ld4(sc->f[c] + j))
+#define I(c) (splat4(sc->f[c][i]))
+#define DROPJ (ld4i(sc->dropm + j))
+		CLASSIFY(v4f, v4i, v_abs, v_sqrt, v_sel, V_CMP, allset)
+#undef J
+#undef I
+#undef DROPJ
+		nsm += small;
+		nhf += half;
+		nan += fang;
+		nd += fd;
+		nfr += ffr;
+		for (int q = 0; q < 4; q++)
+			if (kept[q]) {
+				struct ec_motion *m = &out[k++];
+				m->i = (uint16_t)i;
+				m->j = (uint16_t)(j + (uint32_t)q);
+				m->axis[0] = ox[q];
+				m->axis[1] = oy[q];
+				m->axis[2] = oz[q];
+				m->angle_rad = want_angle ? (float)(2.0 * atan2((double)sa[q], (double)aw[q])) : 0.0f;
+			}
+	}
+	count[EC_SCAN_SMALL_ANGLE] += popc4(nsm);
+	count[EC_SCAN_NEAR_HALF_TURN] += popc4(nhf);
+	count[EC_SCAN_ANGLE] += popc4(nan);
+	count[EC_SCAN_D] += popc4(nd);
+	count[EC_SCAN_FRAME] += popc4(nfr);
+	count[EC_SCAN_KEPT] += (j - j0) - popc4(nsm + nhf + nan + nd + nfr);
+	for (; j < j1; j++) {
+		enum ec_scan_class c = classify_f(sc, i, j, want_angle, &out[k]);
 		count[c]++;
 		k += c == EC_SCAN_KEPT;
 	}
@@ -193,7 +331,16 @@ int ec_scan_init(struct ec_scan *sc, const struct ec_session *s, double theta_t_
 		sc->ew[f] = pr->E.q.w, sc->ex[f] = pr->E.q.x, sc->ey[f] = pr->E.q.y, sc->ez[f] = pr->E.q.z;
 		sc->etx[f] = pr->E.t.x, sc->ety[f] = pr->E.t.y, sc->etz[f] = pr->E.t.z;
 	}
+	for (uint32_t f = 0; f < N; f++) {
+		const double *src[14] = {sc->hw, sc->hx, sc->hy, sc->hz, sc->htx, sc->hty, sc->htz,
+					 sc->ew, sc->ex, sc->ey, sc->ez, sc->etx, sc->ety, sc->etz};
+		for (int c = 0; c < 14; c++)
+			sc->f[c][f] = (float)src[c][f];
+	}
 	memset(sc->drop, 0, N);
+	memset(sc->dropm, 0, sizeof(sc->dropm[0]) * N);
+	sc->fc_small = (float)sc->c_small;
+	sc->fc_half = (float)sc->c_half;
 	struct ec_gate_report r;
 	memset(&r, 0, sizeof r);
 	if (!gate) {
@@ -243,6 +390,10 @@ int ec_scan_init(struct ec_scan *sc, const struct ec_session *s, double theta_t_
 	sc->t_hi = sc->hi_any ? 0 : tan(hi);
 	sc->d_center = r.d_median_mm;
 	sc->d_tol = r.d_tol_mm;
+	sc->ft_lo = (float)sc->t_lo;
+	sc->ft_hi = (float)sc->t_hi;
+	sc->fd_center = (float)sc->d_center;
+	sc->fd_tol = (float)sc->d_tol;
 
 	/* consensus: per frame, the screw tests with evenly spread partners */
 	if (gate->frame_reject_frac > 0) {
@@ -260,6 +411,7 @@ int ec_scan_init(struct ec_scan *sc, const struct ec_session *s, double theta_t_
 			}
 			sc->drop[f] = seen >= gate->frame_min_motions && seen > 0 &&
 				      (double)fail > gate->frame_reject_frac * (double)seen;
+			sc->dropm[f] = sc->drop[f] ? -1 : 0;
 			r.frames_dropped += sc->drop[f];
 		}
 	}

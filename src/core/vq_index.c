@@ -19,6 +19,8 @@
 
 #define G VQ_INDEX_G
 #define GC (VQ_INDEX_G / 4)            /* coarse grid: 4 x 4 x 4 children per cube */
+#define GT (VQ_INDEX_G / 16)           /* top grid */
+#define HT (2.0 / GT)
 #define H (2.0 / G)                    /* side of a fine cube */
 #define HC (2.0 / GC)
 #define WIDEN 2e-6                     /* radius widening: roundings at the faces */
@@ -102,9 +104,28 @@ int vq_index_build(struct vq_index *ix, const struct vq_workspace *ws)
 		ix->py[2 * j + 1] = -ws->cw[j][1];
 		ix->pz[2 * j + 1] = -ws->cw[j][2];
 	}
+	for (uint32_t j = 0; j < K; j++)
+		ix->hs2[j] = 4.0;
+	for (uint32_t j = 0; j < K; j++) {
+		const double *a = ws->cw[j];
+		for (uint32_t k = j + 1; k < K; k++) {
+			const double *b = ws->cw[k];
+			double d2 = 2.0 - 2.0 * fabs(a[0] * b[0] + a[1] * b[1] + a[2] * b[2]);
+			if (d2 < ix->hs2[j])
+				ix->hs2[j] = d2;
+			if (d2 < ix->hs2[k])
+				ix->hs2[k] = d2;
+		}
+	}
+	/* (d / 2)^2, rounded down */
+	for (uint32_t j = 0; j < K; j++) {
+		double h = 0.25 * ix->hs2[j] * (1 - 1e-9) - 1e-12;
+		ix->hs2[j] = h > 0 ? h : 0;
+	}
 	memset(ix->len, 0xff, sizeof(ix->len));
 	memset(ix->clen, 0xff, sizeof(ix->clen));
-	ix->n_entries = ix->n_centries = ix->n_built = ix->n_full = 0;
+	memset(ix->tlen, 0xff, sizeof(ix->tlen));
+	ix->n_entries = ix->n_centries = ix->n_tentries = ix->n_built = ix->n_full = 0;
 	return EC_OK;
 }
 
@@ -121,11 +142,29 @@ static void build_cube(struct vq_index *ix, uint32_t gx, uint32_t gy, uint32_t g
 	}
 	uint32_t cx = gx / 4, cy = gy / 4, cz = gz / 4, p = (cz * GC + cy) * GC + cx;
 	if (ix->clen[p] == 0xffff) {
+		uint32_t tx = cx / 4, ty = cy / 4, tz = cz / 4, tp = (tz * GT + ty) * GT + tx;
+		if (ix->tlen[tp] == 0xffff) {
+			uint32_t tb = ix->n_tentries, got = NONE;
+			ix->toff[tp] = tb;
+			if (meets_sphere(-1.0 + tx * HT, -1.0 + ty * HT, tz * HT, HT))
+				got = cube_list(ix, NULL, np, -1.0 + tx * HT, -1.0 + ty * HT, tz * HT, HT, ix->tentry, NULL,
+						&ix->n_tentries, VQ_INDEX_ENTRIES / 4);
+			if (got == NONE || got > 0xfffe) {
+				ix->n_tentries = tb;
+				got = 0;
+			}
+			ix->tlen[tp] = (uint16_t)got;
+		}
 		uint32_t before = ix->n_centries, got = NONE;
 		ix->coff[p] = before;
-		if (meets_sphere(-1.0 + cx * HC, -1.0 + cy * HC, cz * HC, HC))
-			got = cube_list(ix, NULL, np, -1.0 + cx * HC, -1.0 + cy * HC, cz * HC, HC, ix->centry, NULL,
-					&ix->n_centries, VQ_INDEX_ENTRIES);
+		if (meets_sphere(-1.0 + cx * HC, -1.0 + cy * HC, cz * HC, HC)) {
+			if (ix->tlen[tp] > 0)
+				got = cube_list(ix, ix->tentry + ix->toff[tp], ix->tlen[tp], -1.0 + cx * HC, -1.0 + cy * HC,
+						cz * HC, HC, ix->centry, NULL, &ix->n_centries, VQ_INDEX_ENTRIES);
+			else
+				got = cube_list(ix, NULL, np, -1.0 + cx * HC, -1.0 + cy * HC, cz * HC, HC, ix->centry,
+						NULL, &ix->n_centries, VQ_INDEX_ENTRIES);
+		}
 		if (got == NONE || got > 0xfffe) {
 			ix->n_centries = before;
 			got = 0;
@@ -201,4 +240,20 @@ uint32_t vq_index_nearest(struct vq_index *ix, double x, double y, double z, dou
 	if (dot)
 		*dot = bd;
 	return bp >> 1;
+}
+
+uint32_t vq_index_nearest_hint(struct vq_index *ix, double x, double y, double z, uint32_t hint, double *dot)
+{
+	if (hint < ix->k) {
+		/* |a - c|^2 for the sign of c nearer a, against the half separation of c: then
+		 * every other codevector is farther (triangle inequality), strictly */
+		double d = fabs(x * ix->px[2 * hint] + y * ix->py[2 * hint] + z * ix->pz[2 * hint]);
+		double u2 = x * x + y * y + z * z + 1.0 - 2.0 * d;
+		if (u2 * (1 + 1e-9) + 1e-12 < ix->hs2[hint]) {
+			if (dot)
+				*dot = d;
+			return hint;
+		}
+	}
+	return vq_index_nearest(ix, x, y, z, dot);
 }
