@@ -41,8 +41,8 @@ CFLAGS := -std=c11 $(WARN) $(OPT) -Wstrict-prototypes -Wmissing-prototypes
 CXXFLAGS = -std=c++17 $(WARN) $(OPT) $(PKG_CFLAGS)
 LDFLAGS := $(filter -fsanitize% -fno-sanitize%,$(OPT)) -Wl,--as-needed
 LDLIBS = $(PKG_LDLIBS) -lcmocka -lpthread -lm
-# test_alloc counts every heap call of the calibration path (tests/test_alloc.c)
-LDFLAGS_test_alloc = -Wl,--wrap=malloc,--wrap=calloc,--wrap=realloc,--wrap=free
+# test_alloc replaces the allocator to count every heap call of the calibration path (tests/test_alloc.c)
+LDFLAGS_test_alloc = -ldl
 LDFLAGS_test_ndi_driver = -Wl,--wrap=malloc,--wrap=calloc,--wrap=realloc
 
 LCM_DEFS := $(wildcard src/lcmtypes/*.lcm)

@@ -2,18 +2,37 @@
  * test_alloc.c — no heap allocation on the calibration path: relative motions ->
  * screw congruence gate -> linear solve (Givens accumulation, Eigen 8x8 SVD through
  * the shim) -> robust refinement, on a 270-frame session with outliers; and a whole
- * calib_run (motions, gate, VQ selection, solve with the frame refinement, quality
- * measures, truth error) with the default options, the motion refinement and the
- * other CGA selections; and a whole timeoffset_calibrate (coarse offset, pairing, joint
- * refinement of X, G and the offset, the calibrations around it).
+ * calib_run (motions generated from the frames, gate, VQ on a sample with the sphere
+ * index, solve with the frame refinement, quality measures, truth error) with the
+ * default options, the motion refinement, and every selection (VQ, ALL, TEMPORAL,
+ * EXHAUSTIVE), on sessions both below and above the size where the VQ stores its
+ * candidates (16 x 4096 pairs); and a whole timeoffset_calibrate (coarse offset, pairing,
+ * joint refinement of X, G and the offset, the calibrations around it).
  *
- * Linked with -Wl,--wrap=malloc,--wrap=calloc,--wrap=realloc,--wrap=free (the
- * LDFLAGS_test_alloc line of the Makefile): every call from our objects, the library
- * and the C++ shim included, goes through the counters below. Counting is armed only
- * around the calibration, so cmocka's own allocations do not count. A sanity test
- * proves the wrapping is in effect (a deliberate malloc is counted).
+ * How it sees allocations: this executable defines the allocator itself (malloc,
+ * calloc, realloc, free, memalign, posix_memalign, aligned_alloc, valloc, pvalloc),
+ * forwarding to glibc's __libc_* entry points. The dynamic linker binds every
+ * reference in the process to these definitions, so besides our objects it counts
+ * the allocations of the shared libraries too: libstdc++'s operator new and new[]
+ * (Eigen's heap objects), OpenCV's aligned buffers (posix_memalign), and glibc's own
+ * strdup, strndup, asprintf, fopen... (glibc calls malloc through its PLT precisely so
+ * that a replacement sees them). test_counting_works proves each of those routes
+ * counts. Counting is armed only around the calibration (cmocka allocates too).
+ *
+ * What it cannot see: memory mapped directly with mmap/brk (no library on this path
+ * does), allocations made inside glibc through its private __libc_malloc (dlopen and
+ * dlerror, thread creation's stack cache: none of them runs here), stack use (alloca,
+ * VLAs, large locals: handeye.h and motion.h state their stack bounds), and static
+ * storage (struct calib_work is static by design). Under AddressSanitizer (SAN=1) the
+ * sanitizer owns the allocator: the replacement is left out and the counting tests
+ * are skipped there (test_counting_works says so).
  */
 #include "ec_test.h"
+
+#include <dlfcn.h>
+#include <errno.h>
+#include <stdio.h>
+#include <string.h>
 
 #include "endocal/calib.h"
 #include "endocal/ec.h"
@@ -23,43 +42,101 @@
 
 #include "handeye_synth.h"
 
-void *__real_malloc(size_t n);
-void *__real_calloc(size_t k, size_t n);
-void *__real_realloc(void *p, size_t n);
-void __real_free(void *p);
-void *__wrap_malloc(size_t n);
-void *__wrap_calloc(size_t k, size_t n);
-void *__wrap_realloc(void *p, size_t n);
-void __wrap_free(void *p);
+#if defined(__SANITIZE_ADDRESS__)
+#define COUNTING 0
+#elif defined(__has_feature)
+#if __has_feature(address_sanitizer)
+#define COUNTING 0
+#endif
+#endif
+#ifndef COUNTING
+#define COUNTING 1
+#endif
 
 /* volatile: GCC knows malloc as a builtin that touches no user memory, and would
  * otherwise move these stores and loads across the calls it counts */
 static volatile int armed;
 static volatile unsigned long n_alloc, n_free;
 
-void *__wrap_malloc(size_t n)
+#if COUNTING
+void *__libc_malloc(size_t n);
+void *__libc_calloc(size_t k, size_t n);
+void *__libc_realloc(void *p, size_t n);
+void __libc_free(void *p);
+void *__libc_memalign(size_t a, size_t n);
+
+void *malloc(size_t n);
+void *calloc(size_t k, size_t n);
+void *realloc(void *p, size_t n);
+void free(void *p);
+void *memalign(size_t a, size_t n);
+int posix_memalign(void **out, size_t a, size_t n);
+void *aligned_alloc(size_t a, size_t n);
+void *valloc(size_t n);
+void *pvalloc(size_t n);
+
+static void count(void) { n_alloc = n_alloc + (unsigned long)armed; }
+
+void *malloc(size_t n)
 {
-	n_alloc = n_alloc + (unsigned long)armed;
-	return __real_malloc(n);
+	count();
+	return __libc_malloc(n);
 }
 
-void *__wrap_calloc(size_t k, size_t n)
+void *calloc(size_t k, size_t n)
 {
-	n_alloc = n_alloc + (unsigned long)armed;
-	return __real_calloc(k, n);
+	count();
+	return __libc_calloc(k, n);
 }
 
-void *__wrap_realloc(void *p, size_t n)
+void *realloc(void *p, size_t n)
 {
-	n_alloc = n_alloc + (unsigned long)armed;
-	return __real_realloc(p, n);
+	count();
+	return __libc_realloc(p, n);
 }
 
-void __wrap_free(void *p)
+void free(void *p)
 {
 	n_free = n_free + (unsigned long)(armed && p);
-	__real_free(p);
+	__libc_free(p);
 }
+
+void *memalign(size_t a, size_t n)
+{
+	count();
+	return __libc_memalign(a, n);
+}
+
+int posix_memalign(void **out, size_t a, size_t n)
+{
+	count();
+	if (a < sizeof(void *) || (a & (a - 1)))
+		return EINVAL;
+	void *p = __libc_memalign(a, n);
+	if (!p)
+		return ENOMEM;
+	*out = p;
+	return 0;
+}
+
+void *aligned_alloc(size_t a, size_t n)
+{
+	count();
+	return __libc_memalign(a, n);
+}
+
+void *valloc(size_t n)
+{
+	count();
+	return __libc_memalign(4096, n);
+}
+
+void *pvalloc(size_t n)
+{
+	count();
+	return __libc_memalign(4096, (n + 4095) & ~(size_t)4095);
+}
+#endif
 
 static struct ec_session S;
 static struct ec_motion M[EC_MAX_MOTIONS];
@@ -68,16 +145,46 @@ static struct calib_work W;
 static void test_counting_works(void **state)
 {
 	(void)state;
-	n_alloc = n_free = 0;
-	armed = 1;
-	/* through volatile pointers, so that the compiler cannot elide the pair */
+	if (!COUNTING) {
+		print_message("built with AddressSanitizer: the sanitizer owns the allocator, not counted\n");
+		skip();
+	}
+	/* through volatile pointers, so that the compiler cannot elide the calls */
 	void *(*volatile do_malloc)(size_t) = malloc;
 	void (*volatile do_free)(void *) = free;
-	void *volatile p = do_malloc(16);
-	do_free(p);
-	armed = 0;
-	assert_int_equal(n_alloc, 1);
-	assert_int_equal(n_free, 1);
+	int (*volatile do_pm)(void **, size_t, size_t) = posix_memalign;
+	void *(*volatile do_aa)(size_t, size_t) = aligned_alloc;
+	char *(*volatile do_strdup)(const char *) = strdup;
+	/* libstdc++'s operator new / delete (what Eigen's heap objects would call) */
+	void *(*op_new)(size_t) = (void *(*)(size_t))dlsym(RTLD_DEFAULT, "_Znwm");
+	void (*op_delete)(void *) = (void (*)(void *))dlsym(RTLD_DEFAULT, "_ZdlPv");
+	assert_non_null(op_new);
+	assert_non_null(op_delete);
+	struct {
+		const char *what;
+		int n;
+	} r[6];
+	int k = 0;
+#define ROUTE(name, stmt)                              \
+	do {                                           \
+		n_alloc = n_free = 0;                  \
+		armed = 1;                             \
+		stmt;                                  \
+		armed = 0;                             \
+		r[k].what = name;                      \
+		r[k++].n = (int)(n_alloc + n_free);    \
+	} while (0)
+	ROUTE("malloc", { void *volatile p = do_malloc(16); do_free(p); });
+	ROUTE("posix_memalign", { void *p = NULL; if (!do_pm(&p, 64, 100)) do_free(p); });
+	ROUTE("aligned_alloc", { void *volatile p = do_aa(64, 128); do_free(p); });
+	ROUTE("strdup", { char *volatile p = do_strdup("endocal"); do_free(p); });
+	ROUTE("operator new", { void *volatile p = op_new(24); op_delete(p); });
+	ROUTE("fopen", { FILE *f = fopen("/dev/null", "r"); if (f) fclose(f); });
+#undef ROUTE
+	for (int q = 0; q < k; q++) {
+		print_message("%-15s %d allocator calls counted\n", r[q].what, r[q].n);
+		assert_true(r[q].n >= 2);   /* the allocation and its release */
+	}
 }
 
 static void test_whole_calibration_allocates_nothing(void **state)
@@ -87,6 +194,8 @@ static void test_whole_calibration_allocates_nothing(void **state)
 	struct synth_cfg c = synth_default(270, 61);
 	c.outlier_frac = 0.05;
 	synth_session(&c, &S, &X, NULL);
+	if (!COUNTING)
+		skip();
 	uint32_t n = 0;
 	struct ec_motion_build_report br;
 	struct ec_gate_report gr;
@@ -110,8 +219,10 @@ static void test_whole_calibration_allocates_nothing(void **state)
 	assert_int_equal(n_free, 0);
 }
 
-static void run_calib_counted(const struct calib_options *o, struct ec_pose X)
+static void run_calib_counted(const struct calib_options *o, struct ec_pose X, double max_deg)
 {
+	if (!COUNTING)
+		skip();
 	struct calib_report r;
 	n_alloc = n_free = 0;
 	armed = 1;
@@ -121,7 +232,7 @@ static void run_calib_counted(const struct calib_options *o, struct ec_pose X)
 	assert_int_equal(n_alloc, 0);
 	assert_int_equal(n_free, 0);
 	assert_true(r.have_truth);
-	assert_true(ec_pose_rot_diff_deg(r.X, X) < 0.2);
+	assert_true(ec_pose_rot_diff_deg(r.X, X) < max_deg);
 	if (o->select == CALIB_SELECT_VQ)
 		assert_true(r.codebook_size > 0 && r.motions_used > 0);
 }
@@ -137,18 +248,41 @@ static void test_calib_run_allocates_nothing(void **state)
 	calib_options_default(&o);   /* CGA + VQ, gate, frame refinement, quality on */
 	o.have_truth = 1;
 	o.X_truth = X;
-	run_calib_counted(&o, X);
+	run_calib_counted(&o, X, 0.2);
 	assert_true(W.report.he.refined && W.report.he.have_G && W.report.have_quality);
+	assert_true(W.report.vq_trained < W.report.motions_candidate);   /* a sample, stored path */
 	o.he.refine_frames = 0;      /* the motion refinement */
-	run_calib_counted(&o, X);
+	run_calib_counted(&o, X, 0.2);
 	o.he.refine_frames = 1;
 	o.refine_all_frames = 0;
-	run_calib_counted(&o, X);
+	run_calib_counted(&o, X, 0.2);
 	o.refine_all_frames = 1;
 	o.select = CALIB_SELECT_ALL;
-	run_calib_counted(&o, X);
+	run_calib_counted(&o, X, 0.2);
+	o.select = CALIB_SELECT_TEMPORAL;   /* the weak baseline: only that it runs */
+	run_calib_counted(&o, X, 180);
+	o.select = CALIB_SELECT_VQ;
 	o.method = CALIB_TSAI;
-	run_calib_counted(&o, X);
+	run_calib_counted(&o, X, 0.2);
+
+	/* EXHAUSTIVE (O(M^2)): on 60 frames */
+	c = synth_default(60, 63);
+	synth_session(&c, &S, &X, NULL);
+	calib_options_default(&o);
+	o.have_truth = 1;
+	o.X_truth = X;
+	o.select = CALIB_SELECT_EXHAUSTIVE;
+	run_calib_counted(&o, X, 1.0);
+
+	/* past 16 x 4096 pairs: the sample drawn from random pairs, one more pass */
+	c = synth_default(400, 64);
+	synth_session(&c, &S, &X, NULL);
+	calib_options_default(&o);
+	o.have_truth = 1;
+	o.X_truth = X;
+	run_calib_counted(&o, X, 0.2);
+	assert_true(W.report.build.pairs > 16 * CALIB_DEFAULT_VQ_SAMPLE);
+	assert_int_equal(W.report.vq_trained, CALIB_DEFAULT_VQ_SAMPLE);
 }
 
 static struct sync_sample hand[EC_MAX_FRAMES], eye[EC_MAX_FRAMES];
@@ -158,6 +292,8 @@ static struct ec_session P;
 static void test_timeoffset_calibrate_allocates_nothing(void **state)
 {
 	(void)state;
+	if (!COUNTING)
+		skip();
 	struct ec_pose X;
 	struct synth_cfg c = synth_default(270, 63);
 	synth_session(&c, &S, &X, NULL);
