@@ -1,9 +1,117 @@
 #!/usr/bin/env bash
 # bench_calib.sh BUILD — the calibration table (VQ paper's Table 1 shape) on synthetic
-# sessions of 100, 270, 500 and 1000 frames, plus the outlier session; written to
-# docs/bench-calibration.md with the machine it ran on.
-set -eu
+# sessions of 100 to 4096 frames, plus the outlier session (endocal bench), then the
+# whole `endocal calibrate --json` process against the frames for ours and OpenCV PARK
+# (median of 5 runs, pinned to one core when taskset exists), written to
+# docs/bench-calibration.md with the machine it ran on and drawn, log-log, in
+# docs/bench-calibration.svg.
+set -eu -o pipefail
 build=${1:?usage: bench_calib.sh BUILD}
 top=${ENDOCAL_TOP:-$(cd "$(dirname "$0")/.." && pwd)}
-"$build/bin/endocal" bench --frames "${BENCH_FRAMES:-100,270,500,1000}" --seeds "${BENCH_SEEDS:-5}" \
-	--outliers 0.05 --md "$top/docs/bench-calibration.md"
+bin=$build/bin/endocal
+md=$top/docs/bench-calibration.md
+svg=$top/docs/bench-calibration.svg
+"$bin" bench --frames "${BENCH_FRAMES:-100,270,500,1000,2048,4096}" --seeds "${BENCH_SEEDS:-5}" \
+	--outliers 0.05 --md "$md"
+
+ours_sizes=${BENCH_PROC_FRAMES:-100 270 500 1000 2048 4096}
+park_max=1000
+reps=5
+pin=()
+command -v taskset >/dev/null && pin=(taskset -c 0)
+tmp=$(mktemp -d)
+trap 'rm -rf "$tmp"' EXIT
+
+# median of the arguments (numbers)
+median() { printf '%s\n' "$@" | sort -g | awk '{v[NR] = $1} END {print (NR % 2) ? v[(NR + 1) / 2] : (v[NR / 2] + v[NR / 2 + 1]) / 2}'; }
+
+# wall ms of one run of the command, its JSON to $tmp/out.json
+wall_ms() {
+	local t0=$EPOCHREALTIME
+	"${pin[@]}" "$@" >"$tmp/out.json"
+	local t1=$EPOCHREALTIME
+	awk -v a="$t0" -v b="$t1" 'BEGIN {printf "%.2f", (b - a) * 1000}'
+}
+
+# the first (top-level) number of that key in the JSON
+json_num() { grep -o "\"$1\":[-0-9.e+]*" "$tmp/out.json" | head -1 | cut -d: -f2; }
+
+load=$(cut -d' ' -f1-3 /proc/loadavg)
+{
+	echo "## Whole process: \`endocal calibrate --json\` against the frames"
+	echo
+	echo "One session per size (\`endocal synth\` defaults, seed 1000); median of $reps runs of the whole"
+	echo "process (start, reading the CSV, calibration, JSON), ${pin[*]:-not pinned}; load average when this"
+	echo "part started: $load. \"calibration ms\" is the calibration's own timing_ms.total (median)."
+	echo "Plot: [bench-calibration.svg](bench-calibration.svg) (log-log)."
+	echo
+	echo "| frames | ours: process wall ms | ours: calibration ms | deg / mm vs truth | OpenCV PARK: process wall ms | PARK deg / mm |"
+	echo "|---:|---:|---:|---|---:|---|"
+} >>"$md"
+: >"$tmp/ours.dat"
+: >"$tmp/park.dat"
+for n in $ours_sizes; do
+	"$bin" synth --frames "$n" --seed 1000 --out "$tmp/s.csv" --truth "$tmp/t.json" >/dev/null
+	w=() c=()
+	for r in $(seq $reps); do
+		w+=("$(wall_ms "$bin" calibrate --json --truth "$tmp/t.json" "$tmp/s.csv")")
+		c+=("$(json_num total)")
+	done
+	acc="$(printf '%.4f / %.3f' "$(json_num rot_err_deg)" "$(json_num trans_err_mm)")"
+	mw=$(median "${w[@]}")
+	echo "$n $mw" >>"$tmp/ours.dat"
+	pw="-" pacc="-"
+	if [ "$n" -le "$park_max" ]; then
+		p=()
+		for r in $(seq $reps); do
+			p+=("$(wall_ms "$bin" calibrate --json --method opencv-park --truth "$tmp/t.json" "$tmp/s.csv")")
+		done
+		pw=$(median "${p[@]}")
+		pacc="$(printf '%.4f / %.3f' "$(json_num rot_err_deg)" "$(json_num trans_err_mm)")"
+		echo "$n $pw" >>"$tmp/park.dat"
+	fi
+	row="| $n | $mw | $(printf '%.2f' "$(median "${c[@]}")") | $acc | $pw | $pacc |"
+	echo "$row"
+	echo "$row" >>"$md"
+done
+echo >>"$md"
+
+# the plot: log10 frames against log10 ms, decade grid, one polyline per series
+awk -v ours="$tmp/ours.dat" -v park="$tmp/park.dat" -v load="$load" '
+function lg(v) { return log(v) / log(10) }
+function X(f) { return 70 + (lg(f) - lx0) / (lx1 - lx0) * 560 }
+function Y(ms) { return 370 - (lg(ms) - ly0) / (ly1 - ly0) * 320 }
+BEGIN {
+	n = 0; m = 0; lo = 1e9; hi = 0
+	while ((getline line < ours) > 0) { split(line, a, " "); of[++n] = a[1]; ov[n] = a[2]; lo = a[2] < lo ? a[2] : lo; hi = a[2] > hi ? a[2] : hi }
+	while ((getline line < park) > 0) { split(line, a, " "); pf[++m] = a[1]; pv[m] = a[2]; lo = a[2] < lo ? a[2] : lo; hi = a[2] > hi ? a[2] : hi }
+	lx0 = lg(80); lx1 = lg(5000)
+	ly0 = int(lg(lo)) - (lg(lo) < 0 ? 1 : 0); ly1 = int(lg(hi)) + 1
+	printf "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"680\" height=\"430\" font-family=\"sans-serif\" font-size=\"12\">\n"
+	printf "<rect width=\"680\" height=\"430\" fill=\"white\"/>\n"
+	printf "<text x=\"340\" y=\"24\" text-anchor=\"middle\" font-size=\"15\">endocal calibrate --json, whole process: wall time against frames (log-log)</text>\n"
+	for (d = ly0; d <= ly1; d++) {
+		y = Y(10 ^ d)
+		printf "<line x1=\"70\" y1=\"%.1f\" x2=\"630\" y2=\"%.1f\" stroke=\"#ddd\"/>\n", y, y
+		printf "<text x=\"64\" y=\"%.1f\" text-anchor=\"end\">%g ms</text>\n", y + 4, 10 ^ d
+	}
+	split("100 200 500 1000 2000 4096", ticks, " ")
+	for (t = 1; t <= 6; t++) {
+		x = X(ticks[t])
+		printf "<line x1=\"%.1f\" y1=\"50\" x2=\"%.1f\" y2=\"370\" stroke=\"#eee\"/>\n", x, x
+		printf "<text x=\"%.1f\" y=\"388\" text-anchor=\"middle\">%s</text>\n", x, ticks[t]
+	}
+	printf "<text x=\"350\" y=\"408\" text-anchor=\"middle\">frames in the session</text>\n"
+	printf "<rect x=\"70\" y=\"50\" width=\"560\" height=\"320\" fill=\"none\" stroke=\"#444\"/>\n"
+	pts = ""; for (k = 1; k <= n; k++) pts = pts sprintf("%.1f,%.1f ", X(of[k]), Y(ov[k]))
+	printf "<polyline points=\"%s\" fill=\"none\" stroke=\"#1f6fb4\" stroke-width=\"2.5\"/>\n", pts
+	for (k = 1; k <= n; k++) printf "<circle cx=\"%.1f\" cy=\"%.1f\" r=\"4\" fill=\"#1f6fb4\"><title>%d frames: %.1f ms</title></circle>\n", X(of[k]), Y(ov[k]), of[k], ov[k]
+	pts = ""; for (k = 1; k <= m; k++) pts = pts sprintf("%.1f,%.1f ", X(pf[k]), Y(pv[k]))
+	if (m) printf "<polyline points=\"%s\" fill=\"none\" stroke=\"#d1495b\" stroke-width=\"2.5\" stroke-dasharray=\"6 4\"/>\n", pts
+	for (k = 1; k <= m; k++) printf "<rect x=\"%.1f\" y=\"%.1f\" width=\"8\" height=\"8\" fill=\"#d1495b\"><title>%d frames: %.1f ms</title></rect>\n", X(pf[k]) - 4, Y(pv[k]) - 4, pf[k], pv[k]
+	printf "<line x1=\"90\" y1=\"66\" x2=\"120\" y2=\"66\" stroke=\"#1f6fb4\" stroke-width=\"2.5\"/><text x=\"126\" y=\"70\">ours (CGA + VQ, default)</text>\n"
+	printf "<line x1=\"90\" y1=\"86\" x2=\"120\" y2=\"86\" stroke=\"#d1495b\" stroke-width=\"2.5\" stroke-dasharray=\"6 4\"/><text x=\"126\" y=\"90\">OpenCV PARK, all frames (to 1000)</text>\n"
+	printf "<text x=\"626\" y=\"364\" text-anchor=\"end\" fill=\"#777\" font-size=\"10\">median of 5; load average %s</text>\n", load
+	printf "</svg>\n"
+}' >"$svg"
+echo "plot: $svg"

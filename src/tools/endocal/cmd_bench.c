@@ -39,6 +39,7 @@ struct combo {
 	enum calib_method method;
 	enum calib_select select;
 	int refine, gate;
+	uint32_t vq_sample;   /* 0: the default sample */
 };
 
 /* refine: 0 linear only (the paper's method), 1 refined over every frame the gate kept
@@ -47,6 +48,8 @@ static const struct combo combos[] = {
 	{"CGA + VQ (ours, default)", CALIB_CGA, CALIB_SELECT_VQ, 1, 1},
 	{"CGA + VQ, refined on VQ frames only", CALIB_CGA, CALIB_SELECT_VQ, 2, 1},
 	{"CGA + VQ, linear (paper)", CALIB_CGA, CALIB_SELECT_VQ, 0, 1},
+	{"CGA + VQ, LBG on <= 32768 (all)", CALIB_CGA, CALIB_SELECT_VQ, 1, 1, CALIB_MAX_VQ_SAMPLE},
+	{"CGA + VQ, LBG on <= 32768, linear", CALIB_CGA, CALIB_SELECT_VQ, 0, 1, CALIB_MAX_VQ_SAMPLE},
 	{"CGA + exhaustive pairs, linear", CALIB_CGA, CALIB_SELECT_EXHAUSTIVE, 0, 1},
 	{"CGA + all motions, linear", CALIB_CGA, CALIB_SELECT_ALL, 0, 1},
 	{"CGA + temporal order, linear", CALIB_CGA, CALIB_SELECT_TEMPORAL, 0, 1},
@@ -74,12 +77,14 @@ static const struct combo robust_combos[] = {
 	{"OpenCV ANDREFF, all frames", CALIB_OPENCV_ANDREFF, CALIB_SELECT_ALL, 0, 0},
 	{"OpenCV DANIILIDIS, all frames", CALIB_OPENCV_DANIILIDIS, CALIB_SELECT_ALL, 0, 0},
 };
+#define OPENCV_MAX_FRAMES 1000   /* OpenCV's methods are quadratic in the frames */
 #define N_ROBUST (sizeof robust_combos / sizeof robust_combos[0])
 
 struct cell {
 	int n_ok, n_fail;
 	double rot[MAX_SEEDS], trans[MAX_SEEDS], ms[MAX_SEEDS], cpu[MAX_SEEDS];
 	double stage[CALIB_N_STAGES][MAX_SEEDS];
+	double spread[MAX_SEEDS];   /* CGA: spread of the selected axes, deg */
 	double motions;
 };
 
@@ -154,6 +159,7 @@ static int run_cell(const struct combo *c, uint32_t frames, int seeds, double ou
 		if (c->refine == 2)
 			o.refine_all_frames = 0;
 		o.gate = c->gate;
+		o.vq_sample = c->vq_sample;
 		o.quality = 0;
 		o.have_truth = 1;
 		o.X_truth = truth.X_marker_from_camera;
@@ -169,6 +175,7 @@ static int run_cell(const struct combo *c, uint32_t frames, int seeds, double ou
 		cell->trans[cell->n_ok] = r.truth.trans_err_mm;
 		cell->ms[cell->n_ok] = r.total_ms;
 		cell->cpu[cell->n_ok] = c1 - c0;
+		cell->spread[cell->n_ok] = r.he.linear.axis_spread_rad * 180.0 / M_PI;
 		for (int st = 0; st < CALIB_N_STAGES; st++)
 			cell->stage[st][cell->n_ok] = r.stage_ms[st];
 		cell->motions += c->method >= CALIB_OPENCV_TSAI ? r.frames_used : r.motions_used;
@@ -264,6 +271,7 @@ static int cmd_bench(int argc, char **argv)
 	     999 + seeds, VQ_DEFAULT_CODEBOOK);
 	char stages_line[256] = "";
 	for (int k = 0; k < n_sizes; k++) {
+		char spread_line[256] = "";
 		out2(md, "## %u frames (%u motion pairs)\n\n", sizes[k], sizes[k] * (sizes[k] - 1) / 2);
 		header(md);
 		for (unsigned c = 0; c < N_COMBOS; c++) {
@@ -272,12 +280,28 @@ static int cmd_bench(int argc, char **argv)
 				     sizes[k] * (sizes[k] - 1) / 2);
 				continue;
 			}
+			if (combos[c].method >= CALIB_OPENCV_TSAI && sizes[k] > OPENCV_MAX_FRAMES) {
+				out2(md, "| %-36s | skipped: quadratic in the frames, run up to %d | | | | | | |\n",
+				     combos[c].label, OPENCV_MAX_FRAMES);
+				continue;
+			}
+			if (combos[c].select == CALIB_SELECT_ALL && sizes[k] * (sizes[k] - 1) / 2 > EC_MOTION_BUF) {
+				out2(md, "| %-36s | skipped: more motions than EC_MOTION_BUF | | | | | | |\n", combos[c].label);
+				continue;
+			}
 			struct cell cell;
 			if (run_cell(&combos[c], sizes[k], seeds, 0, &cell)) {
 				fprintf(stderr, "endocal bench: synthetic session generation failed\n");
 				return 1;
 			}
 			print_row(md, &combos[c], &cell);
+			if (combos[c].method == CALIB_CGA && combos[c].select == CALIB_SELECT_VQ && combos[c].refine == 0 &&
+			    cell.n_ok) {
+				size_t len = strlen(spread_line);
+				snprintf(spread_line + len, sizeof spread_line - len, "%s%s %.2f", len ? "; " : "",
+					 combos[c].vq_sample ? "LBG on <= 32768" : "LBG on the sample",
+					 mean(cell.spread, cell.n_ok));
+			}
 			if (c == 0 && cell.n_ok) {
 				stages_line[0] = 0;
 				size_t len = 0;
@@ -287,7 +311,9 @@ static int cmd_bench(int argc, char **argv)
 								median(cell.stage[st], cell.n_ok));
 			}
 		}
-		out2(md, "\nDefault pipeline, median wall ms per stage: %s.\n\n", stages_line);
+		out2(md, "\nDefault pipeline, median wall ms per stage: %s.\n", stages_line);
+		out2(md, "Spread of the selected motion axes (handeye.h axis_spread_rad, deg, mean over the seeds): %s.\n\n",
+		     spread_line);
 	}
 	if (outliers > 0) {
 		uint32_t nf = 270;
