@@ -11,6 +11,7 @@
 
 #include "endocal/config.h"
 #include "endocal/ec.h"
+#include "endocal/motion.h"
 
 static struct config c, before;
 static struct config_error err;
@@ -160,6 +161,15 @@ static void test_overrides(void **state)
 	assert_memory_equal(&c, &before, sizeof c);
 	assert_int_equal(config_set(NULL, "a", "b", NULL, &err), EC_EARG);
 	assert_int_equal(config_set_arg(&c, NULL, &err), EC_EARG);
+	/* the collection's capacity: up to what a calibration takes */
+	config_defaults(&c);
+	assert_int_equal(c.collect_max_pairs, EC_MAX_FRAMES);
+	assert_int_equal(config_set_arg(&c, "collect.max_pairs=300", &err), EC_OK);
+	assert_int_equal(c.collect_max_pairs, 300);
+	assert_int_equal(config_set_arg(&c, "collect.max_pairs=4097", &err), EC_EPARSE);
+	assert_non_null(strstr(err.msg, "'collect.max_pairs'"));
+	assert_int_equal(config_set_arg(&c, "collect.max_pairs=2", &err), EC_EPARSE);
+	assert_int_equal(c.collect_max_pairs, 300);
 	/* the file's first tool line replaces tools set before it */
 	config_defaults(&c);
 	assert_int_equal(config_set_arg(&c, "tool=/early.rom", &err), EC_OK);
@@ -265,6 +275,9 @@ static void test_restart_key(void **state)
 	b = a;
 	assert_int_equal(config_set_arg(&b, "tool=/x.rom", &err), EC_OK);
 	assert_string_equal(config_restart_key(&a, &b), "tool");
+	b = a;
+	assert_int_equal(config_set_arg(&b, "collect.max_pairs=1000", &err), EC_OK);
+	assert_string_equal(config_restart_key(&a, &b), "collect.max_pairs");
 	b = a;
 	assert_int_equal(config_set_arg(&b, "lcm.url=memq://", &err), EC_OK);
 	assert_string_equal(config_restart_key(&a, &b), "lcm.url");

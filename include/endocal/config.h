@@ -98,6 +98,8 @@ struct config {
 	double collect_min_interval_ms;          /* collect.min_interval_ms: between collected pairs */
 	double collect_progress_hz;              /* collect.progress_hz: ENDOCAL_PROGRESS rate, 0 = off */
 	int collect_auto_stop;                   /* collect.auto_stop: 1 = stop once ready held 2 s */
+	uint32_t collect_max_pairs;              /* collect.max_pairs: the collection's capacity,
+						    3..EC_MAX_FRAMES (default EC_MAX_FRAMES; restart) */
 	/* calibration defaults (live) */
 	char calib_selection[16];                /* calib.selection: vq, temporal, all */
 	uint32_t calib_n_motions;                /* calib.n_motions: VQ codebook size */

@@ -130,6 +130,8 @@ static const struct key keys[] = {
 	 "ENDOCAL_PROGRESS estimates per second while collecting, 0 = off"},
 	{"collect.auto_stop", K_CHOICE, F(collect_auto_stop), 0, 0, off_on, 1,
 	 "on: the collection stops once the progress has been ready for 2 s"},
+	{"collect.max_pairs", K_U32, F(collect_max_pairs), 3, EC_MAX_FRAMES, NULL, 0,
+	 "pairs the collection holds at most (a calibration takes up to 4096)"},
 	{"calib.selection", K_STR, F(calib_selection), 0, 0, selections, 1, "vq, temporal or all"},
 	/* the daemon refuses a calibrate beyond the VQ's codebook capacity: refuse it here, at
 	 * start-up, rather than on every request that takes the default */
@@ -187,6 +189,7 @@ void config_defaults(struct config *c)
 	c->collect_min_interval_ms = 0;
 	c->collect_progress_hz = 1;
 	c->collect_auto_stop = 0;
+	c->collect_max_pairs = EC_MAX_FRAMES;
 	bus_strcpy(c->calib_selection, sizeof c->calib_selection, "vq");
 	c->calib_n_motions = 500;
 	c->calib_theta_t_deg = 15;

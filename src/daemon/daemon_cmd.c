@@ -264,8 +264,8 @@ void daemon_on_command(void *ctx, int status, const void *msg)
 		if (d->calib_state != BUS_CAL_RUNNING)
 			d->calib_state = BUS_CAL_COLLECTING;
 		set_text(d->calib_message, sizeof d->calib_message, "collecting (%u pairs so far)", d->collection.n);
-		answer(d, c->request_id, c->verb, EC_OK, "collecting; %u pairs so far, capacity %d", d->collection.n,
-		       EC_MAX_FRAMES);
+		answer(d, c->request_id, c->verb, EC_OK, "collecting; %u pairs so far, capacity %u", d->collection.n,
+		       d->cfg.collect_max_pairs);
 		daemon_log(d, "endocald: collection started (%u pairs so far)", d->collection.n);
 		return;
 	case BUS_CMD_STOP_COLLECT:

@@ -31,10 +31,10 @@ static void collect_pair(struct daemon *d, const struct sync_pair *p, int *index
 	int64_t min_ns = (int64_t)llround(d->cfg.collect_min_interval_ms * 1e6);
 	if (d->last_collect_ns != INT64_MIN && p->t_image_ns - d->last_collect_ns < min_ns)
 		return;
-	if (d->collection.n >= EC_MAX_FRAMES) {
+	if (d->collection.n >= d->cfg.collect_max_pairs) {
 		d->collecting = 0;
 		set_text(d->calib_message, sizeof d->calib_message,
-			 "collection full: %d pairs (the most a calibration takes); collection stopped", EC_MAX_FRAMES);
+			 "collection full: %u pairs (collect.max_pairs); collection stopped", d->cfg.collect_max_pairs);
 		daemon_log(d, "endocald: %s", d->calib_message);
 		if (d->calib_state == BUS_CAL_COLLECTING)
 			d->calib_state = BUS_CAL_IDLE;
@@ -57,7 +57,7 @@ uint32_t daemon_repair_collection(struct daemon *d)
 	d->collection.n = 0;
 	d->last_collect_ns = INT64_MIN;
 	int64_t min_ns = (int64_t)llround(d->cfg.collect_min_interval_ms * 1e6);
-	for (uint32_t k = 0; k < d->n_eye && d->collection.n < EC_MAX_FRAMES; k++) {
+	for (uint32_t k = 0; k < d->n_eye && d->collection.n < d->cfg.collect_max_pairs; k++) {
 		const struct sync_sample *e = &d->eye_log[k];
 		if (d->last_collect_ns != INT64_MIN && e->t_ns - d->last_collect_ns < min_ns)
 			continue;

@@ -73,7 +73,7 @@ void daemon_publish_status(struct daemon *d, int64_t now)
 	s->bus_decode_errors = d->bus_decode_errors_before + d->bus.decode_errors;
 	s->commands = (int64_t)d->count.commands;
 	s->pairs_collected = (int32_t)d->collection.n;
-	s->pairs_capacity = EC_MAX_FRAMES;
+	s->pairs_capacity = (int32_t)d->cfg.collect_max_pairs;
 	s->latency_ns = d->sync.cfg.latency_ns;
 	s->has_result = d->have_result;
 	if (bus_publish_status(&d->bus, BUS_CH_STATUS, s) != EC_OK)
