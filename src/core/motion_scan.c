@@ -8,8 +8,10 @@
  * Per motion (i, j): q = q_Hj* q_Hi (the rotation of A, whose axis the selection uses)
  * and a = q_Hi q_Hj* (the same rotation seen from the tracker, whose axis the slide of
  * ec_motion_gate uses) share the scalar part w = q_Hi . q_Hj, and vec(a) = vec(q) - 2 C
- * with C = v_i x v_j, so both cost little more than one product. The rest is screw_residual of motion.c
- * in the same arithmetic, except the angle test (see motion.h).
+ * with C = v_i x v_j, so both cost little more than one product. The rest is
+ * screw_residual of motion.c, except the angle test (see motion.h). The passes classify
+ * in float, four motions per SSE register (CLASSIFY: one text for the vector loop and
+ * the scalar ec_scan_pair); the gate's samples (tolerances, consensus) use double.
  */
 #include <math.h>
 #include <string.h>
