@@ -195,6 +195,20 @@ static int scan_store(struct calib_work *w, struct ec_motion *out, uint32_t cap,
 	return EC_OK;
 }
 
+/* Every candidate stored in w->chosen (scan_store), their count into *nall and *n_cand,
+ * their frames flagged in w->used. */
+static int store_candidates(struct calib_work *w, uint32_t count[EC_SCAN_N_CLASSES], const atomic_int *cancel,
+			    uint32_t *nall, uint32_t *n_cand)
+{
+	int rc = scan_store(w, w->chosen, EC_MOTION_BUF, nall, count, cancel);
+	if (rc != EC_OK)
+		return rc;
+	*n_cand = *nall;
+	for (uint32_t k = 0; k < *nall; k++)
+		w->used[w->chosen[k].i] = w->used[w->chosen[k].j] = 1;
+	return EC_OK;
+}
+
 /* Per cell the candidate nearest its codevector (first in (i, j) order on ties); *hint:
  * the previous motion's cell. */
 static void keep_nearest(struct calib_work *w, const struct ec_motion *m, uint32_t *hint)
@@ -235,11 +249,8 @@ static int select_vq_scan(struct calib_work *w, const struct calib_options *opt,
 	memset(w->used, 0, N);
 	if (stored) {
 		_Static_assert(16 * (uint64_t)CALIB_MAX_VQ_SAMPLE <= EC_MOTION_BUF, "chosen[] holds 16 S candidates");
-		if ((rc = scan_store(w, w->chosen, EC_MOTION_BUF, &nall, count, cancel)) != EC_OK)
+		if ((rc = store_candidates(w, count, cancel, &nall, n_cand)) != EC_OK)
 			return rc;
-		*n_cand = nall;
-		for (uint32_t k = 0; k < nall; k++)
-			w->used[w->chosen[k].i] = w->used[w->chosen[k].j] = 1;
 		if (nall == 0)
 			return EC_OK;
 		/* selection sampling (Knuth, Algorithm S): exactly min(S, nall), in order */
@@ -256,11 +267,8 @@ static int select_vq_scan(struct calib_work *w, const struct calib_options *opt,
 				ns++;
 		}
 		if (ns == 0) {   /* hardly any candidate: look at them all */
-			if ((rc = scan_store(w, w->chosen, EC_MOTION_BUF, &nall, count, cancel)) != EC_OK)
+			if ((rc = store_candidates(w, count, cancel, &nall, n_cand)) != EC_OK)
 				return rc;
-			*n_cand = nall;
-			for (uint32_t k = 0; k < nall; k++)
-				w->used[w->chosen[k].i] = w->used[w->chosen[k].j] = 1;
 			if (nall == 0)
 				return EC_OK;
 			stored = 1;
@@ -405,12 +413,11 @@ int calib_run(const struct ec_session *s, const struct calib_options *opt, struc
 			r->vq_distortion = w->sel.vq_result.distortion;
 			r->vq_trained = w->trained;
 		} else {
-			rc = scan_store(w, w->chosen, EC_MOTION_BUF, &n, count, cancel);
+			uint32_t nall;
+			memset(w->used, 0, s->n);
+			rc = store_candidates(w, count, cancel, &nall, &n);
 			if (rc)
 				return rc;
-			memset(w->used, 0, s->n);
-			for (uint32_t k = 0; k < n; k++)
-				w->used[w->chosen[k].i] = w->used[w->chosen[k].j] = 1;
 			n_chosen = n;
 		}
 		r->build.pairs = s->n * (s->n - 1) / 2;

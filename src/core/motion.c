@@ -16,6 +16,7 @@
 #include <math.h>
 #include <string.h>
 
+#include "gate_internal.h"
 #include "robust_internal.h"
 
 static int quat_ok(struct ec_quat q)
@@ -144,13 +145,6 @@ static int screw_residual(const struct ec_session *s, const struct ec_motion *m,
 	return isfinite(*dang) && isfinite(*dd);
 }
 
-static int options_ok(const struct ec_gate_options *o)
-{
-	return isfinite(o->angle_tol_rad) && isfinite(o->d_tol_mm) && isfinite(o->k_sigma) &&
-	       o->k_sigma > 0 && isfinite(o->angle_floor_rad) && o->angle_floor_rad >= 0 &&
-	       isfinite(o->d_floor_mm) && o->d_floor_mm >= 0 && isfinite(o->frame_reject_frac);
-}
-
 int ec_motion_gate(const struct ec_session *s, struct ec_motion *m, uint32_t *n,
 		   const struct ec_gate_options *opt, struct ec_gate_report *rep)
 {
@@ -159,7 +153,7 @@ int ec_motion_gate(const struct ec_session *s, struct ec_motion *m, uint32_t *n,
 		ec_gate_options_default(&def);
 		opt = &def;
 	}
-	if (!s || !m || !n || s->n > EC_MAX_FRAMES || !options_ok(opt))
+	if (!s || !m || !n || s->n > EC_MAX_FRAMES || !gate_options_ok(opt))
 		return EC_EARG;
 	uint32_t N = *n;
 	/* pass 1: indices, and the finiteness of every frame used (so that nothing can
@@ -185,15 +179,7 @@ int ec_motion_gate(const struct ec_session *s, struct ec_motion *m, uint32_t *n,
 	struct ec_gate_report r;
 	memset(&r, 0, sizeof r);
 	r.in = N;
-	robust_center_scale(sa, ns, &r.angle_median_rad, &r.angle_scale_rad);
-	robust_center_scale(sd, ns, &r.d_median_mm, &r.d_scale_mm);
-	r.angle_tol_rad = opt->angle_tol_rad > 0 ? opt->angle_tol_rad
-						 : fmax(opt->k_sigma * r.angle_scale_rad, opt->angle_floor_rad);
-	r.d_tol_mm = opt->d_tol_mm > 0 ? opt->d_tol_mm : fmax(opt->k_sigma * r.d_scale_mm, opt->d_floor_mm);
-	if (opt->angle_tol_rad > 0)
-		r.angle_median_rad = 0;   /* a fixed tolerance is about the residual itself */
-	if (opt->d_tol_mm > 0)
-		r.d_median_mm = 0;
+	gate_tolerances(opt, sa, sd, ns, &r);
 
 	/* pass 2: the screw tests, compacting in place (order kept), with per-frame
 	 * counts of motions seen and failed for the consensus */

@@ -18,6 +18,7 @@
 
 #include "endocal/ec.h"
 #include "endocal/motion.h"
+#include "gate_internal.h"
 #include "robust_internal.h"
 
 #if defined(__SSE2__)
@@ -303,13 +304,6 @@ static void walk_to(struct pair_walk *w, uint64_t p, uint32_t *i, uint32_t *j)
 	*j = w->i + 1 + (uint32_t)(p - w->row_start);
 }
 
-static int gate_options_ok(const struct ec_gate_options *o)
-{
-	return isfinite(o->angle_tol_rad) && isfinite(o->d_tol_mm) && isfinite(o->k_sigma) &&
-	       o->k_sigma > 0 && isfinite(o->angle_floor_rad) && o->angle_floor_rad >= 0 &&
-	       isfinite(o->d_floor_mm) && o->d_floor_mm >= 0 && isfinite(o->frame_reject_frac);
-}
-
 int ec_scan_init(struct ec_scan *sc, const struct ec_session *s, double theta_t_rad,
 		 const struct ec_gate_options *gate, struct ec_gate_report *rep)
 {
@@ -371,17 +365,7 @@ int ec_scan_init(struct ec_scan *sc, const struct ec_session *s, double theta_t_
 			return EC_ENUMERIC;
 		ns++;
 	}
-	if (ns > 0) {
-		robust_center_scale(sa, ns, &r.angle_median_rad, &r.angle_scale_rad);
-		robust_center_scale(sd, ns, &r.d_median_mm, &r.d_scale_mm);
-	}
-	r.angle_tol_rad = gate->angle_tol_rad > 0 ? gate->angle_tol_rad
-						  : fmax(gate->k_sigma * r.angle_scale_rad, gate->angle_floor_rad);
-	r.d_tol_mm = gate->d_tol_mm > 0 ? gate->d_tol_mm : fmax(gate->k_sigma * r.d_scale_mm, gate->d_floor_mm);
-	if (gate->angle_tol_rad > 0)
-		r.angle_median_rad = 0;
-	if (gate->d_tol_mm > 0)
-		r.d_median_mm = 0;
+	gate_tolerances(gate, sa, sd, ns, &r);
 	sc->gate = 1;
 	sc->a_center = r.angle_median_rad;
 	sc->a_tol = r.angle_tol_rad;
