@@ -346,6 +346,71 @@ static void test_cancel(void **state)
 	atomic_store(&cancel_flag, 0);
 }
 
+
+/* The full-data LBG when every candidate fits in the sample: calib_run selects exactly
+ * what select_vq selects from all its candidates (the stored motions of ec_motion_build +
+ * ec_motion_gate, 90 frames, 4005 pairs: the gate's tolerance sample is all of them),
+ * with the axes as the passes compute them (float: their last bits differ from
+ * ec_motion_build's double, so the double axes' selection overlaps but need not agree). */
+static struct ec_motion stored[90 * 89 / 2];
+static uint32_t sel_idx[VQ_MAX_CODEBOOK], sel_dbl[VQ_MAX_CODEBOOK];
+static struct select_ws sws;
+
+static void test_sample_all_is_full_data_lbg(void **state)
+{
+	(void)state;
+	make_session(90, 21, 1, 0);
+	struct calib_options o;
+	struct calib_report r;
+	opts_truth(&o);
+	assert_int_equal(calib_run(&s, &o, &work, &r), EC_OK);
+	uint32_t n = 0, k = 0, kd = 0;
+	assert_int_equal(ec_motion_build(&s, o.theta_t_rad, stored, 90 * 89 / 2, &n, NULL), EC_OK);
+	assert_int_equal(ec_motion_gate(&s, stored, &n, &o.gate_opt, NULL), EC_OK);
+	assert_int_equal(r.motions_candidate, n);   /* the same candidates */
+	assert_int_equal(r.vq_trained, n);          /* all of them: below the default sample */
+	assert_int_equal(select_vq(&sws, stored, n, &o.vq, sel_dbl, VQ_MAX_CODEBOOK, &kd), EC_OK);
+	for (uint32_t q = 0; q < n; q++)
+		assert_int_equal(ec_scan_pair(&work.scan, stored[q].i, stored[q].j, &stored[q]), EC_SCAN_KEPT);
+	assert_int_equal(select_vq(&sws, stored, n, &o.vq, sel_idx, VQ_MAX_CODEBOOK, &k), EC_OK);
+	assert_int_equal(r.motions_used, k);
+	uint32_t same = 0;
+	for (uint32_t q = 0; q < k; q++) {
+		assert_int_equal(work.chosen[q].i, stored[sel_idx[q]].i);
+		assert_int_equal(work.chosen[q].j, stored[sel_idx[q]].j);
+		for (uint32_t t = 0; t < kd; t++)
+			same += sel_dbl[t] == sel_idx[q];
+	}
+	print_message("%u candidates, %u selected; %u of them also selected on ec_motion_build's axes (%u)\n", n,
+		      k, same, kd);
+	assert_true(same >= 0.8 * k);
+}
+
+/* The longest session, 4096 frames (8.4 M motions), in the same fixed work: trained on
+ * the default sample, every candidate assigned, the error within the 270-frame bound. */
+static void test_longest_session(void **state)
+{
+	(void)state;
+	make_session(EC_MAX_FRAMES, 23, 1, 0);
+	struct calib_options o;
+	struct calib_report r;
+	opts_truth(&o);
+	assert_int_equal(calib_run(&s, &o, &work, &r), EC_OK);
+	print_message("4096 frames: %u candidates, %u trained, %u used, %.4f deg %.3f mm, %.0f ms\n",
+		      r.motions_candidate, r.vq_trained, r.motions_used, r.truth.rot_err_deg, r.truth.trans_err_mm,
+		      r.total_ms);
+	assert_int_equal(r.build.pairs, EC_MAX_MOTIONS);
+	assert_true(r.motions_candidate > EC_MAX_MOTIONS / 2);
+	assert_int_equal(r.vq_trained, CALIB_DEFAULT_VQ_SAMPLE);
+	assert_true(r.motions_used > VQ_DEFAULT_CODEBOOK / 2 && r.motions_used <= VQ_DEFAULT_CODEBOOK);
+	assert_int_equal(r.he.refine_nframes, EC_MAX_FRAMES);
+	assert_true(r.truth.rot_err_deg < NOISY_ROT_TOL_DEG);
+	assert_true(r.truth.trans_err_mm < NOISY_TRANS_TOL_MM);
+	/* ALL stores its motions: more than it can hold is a capacity error, not a crash */
+	o.select = CALIB_SELECT_ALL;
+	assert_int_equal(calib_run(&s, &o, &work, &r), EC_ECAPACITY);
+}
+
 int main(void)
 {
 	const struct CMUnitTest tests[] = {
@@ -357,6 +422,8 @@ int main(void)
 		cmocka_unit_test(test_errors_leave_report_untouched),
 		cmocka_unit_test(test_names_round_trip),
 		cmocka_unit_test(test_cancel),
+		cmocka_unit_test(test_sample_all_is_full_data_lbg),
+		cmocka_unit_test(test_longest_session),
 	};
 	return cmocka_run_group_tests_name("calib", tests, NULL, NULL);
 }

@@ -186,7 +186,8 @@ _Static_assert(sizeof(struct calib_work) <= CALIB_WORK_BYTES, "calib_work grew: 
  *                 outside [0, 1] (checked before any work), or gate_opt, vq or he
  *                 options that their stage rejects (motion.h, vq.h, handeye.h; found
  *                 when the stage runs). Invalid rel options only leave have_quality 0.
- *   EC_ECAPACITY  s->n > EC_MAX_FRAMES
+ *   EC_ECAPACITY  s->n > EC_MAX_FRAMES; ALL, EXHAUSTIVE: more candidates than they
+ *                 store (EC_MOTION_BUF, SELECT_MAX_MOTIONS)
  *   EC_ENUMERIC   a pose is invalid (ec_session_first_invalid names it), fewer than 3
  *                 pairs, no motion left after the pre-selection or the gate, fewer
  *                 than 3 frames for OPENCV_*, or the solver found the motions
@@ -194,13 +195,14 @@ _Static_assert(sizeof(struct calib_work) <= CALIB_WORK_BYTES, "calib_work grew: 
  *   EC_ESYS       OpenCV failed (OPENCV_* only)
  *   EC_ESTATE     cancelled: opt->cancel was set (the options and the session are
  *                 checked first, so a flag set before the call returns EC_ESTATE at
- *                 once for valid input). The flag is read between the stages, in the
- *                 VQ training before every Lloyd iteration, in the exhaustive rating
- *                 once per motion of each pass, and in the CGA solve every
- *                 HANDEYE_CANCEL_STRIDE motions and between refinement rounds; the
- *                 motion build and the gate run to their end (each under 50 ms for
- *                 1024 frames, measured), and so do the OPENCV_* and TSAI solves
- *                 (peers) and the quality measures (a few ms).
+ *                 once for valid input). The flag is read between the stages, once
+ *                 per row (i, i+1 .. N-1) of every pass over the motions (at most
+ *                 4095 motions), in the VQ training before every Lloyd iteration, in
+ *                 the exhaustive rating once per motion of each pass, and in the CGA
+ *                 solve every HANDEYE_CANCEL_STRIDE motions and between refinement
+ *                 rounds; ec_scan_init (the gate's samples: at most 4096 + 64 N
+ *                 motions) and the sample's draws run to their end, and so do the
+ *                 OPENCV_* and TSAI solves (peers) and the quality measures.
  * and leaves *out untouched on failure.
  */
 int calib_run(const struct ec_session *s, const struct calib_options *opt, struct calib_work *work,
