@@ -237,17 +237,25 @@ static void run_calib_counted(const struct calib_options *o, struct ec_pose X, d
 		assert_true(r.codebook_size > 0 && r.motions_used > 0);
 }
 
+/* A synthetic session of frames into S (outliers: fraction of misdetected boards), and
+ * the default options (CGA + VQ, gate, frame refinement, quality) with its truth. */
+static struct ec_pose session_and_defaults(uint32_t frames, uint64_t seed, double outliers, struct calib_options *o)
+{
+	struct ec_pose X;
+	struct synth_cfg c = synth_default(frames, seed);
+	c.outlier_frac = outliers;
+	synth_session(&c, &S, &X, NULL);
+	calib_options_default(o);
+	o->have_truth = 1;
+	o->X_truth = X;
+	return X;
+}
+
 static void test_calib_run_allocates_nothing(void **state)
 {
 	(void)state;
-	struct ec_pose X;
-	struct synth_cfg c = synth_default(270, 62);
-	c.outlier_frac = 0.05;
-	synth_session(&c, &S, &X, NULL);
 	struct calib_options o;
-	calib_options_default(&o);   /* CGA + VQ, gate, frame refinement, quality on */
-	o.have_truth = 1;
-	o.X_truth = X;
+	struct ec_pose X = session_and_defaults(270, 62, 0.05, &o);
 	run_calib_counted(&o, X, 0.2);
 	assert_true(W.report.he.refined && W.report.he.have_G && W.report.have_quality);
 	assert_true(W.report.vq_trained < W.report.motions_candidate);   /* a sample, stored path */
@@ -266,20 +274,12 @@ static void test_calib_run_allocates_nothing(void **state)
 	run_calib_counted(&o, X, 0.2);
 
 	/* EXHAUSTIVE (O(M^2)): on 60 frames */
-	c = synth_default(60, 63);
-	synth_session(&c, &S, &X, NULL);
-	calib_options_default(&o);
-	o.have_truth = 1;
-	o.X_truth = X;
+	X = session_and_defaults(60, 63, 0, &o);
 	o.select = CALIB_SELECT_EXHAUSTIVE;
 	run_calib_counted(&o, X, 1.0);
 
 	/* past 16 x 4096 pairs: the sample drawn from random pairs, one more pass */
-	c = synth_default(400, 64);
-	synth_session(&c, &S, &X, NULL);
-	calib_options_default(&o);
-	o.have_truth = 1;
-	o.X_truth = X;
+	X = session_and_defaults(400, 64, 0, &o);
 	run_calib_counted(&o, X, 0.2);
 	assert_true(W.report.build.pairs > 16 * CALIB_DEFAULT_VQ_SAMPLE);
 	assert_int_equal(W.report.vq_trained, CALIB_DEFAULT_VQ_SAMPLE);
