@@ -78,7 +78,11 @@ jq -e '.verdict == "below limits" and (.verdict_reasons | test("predicted .* mm 
 grep -q 'below the acceptance limits: predicted .*; collect more motions: ' "$tmp/short.err" || fail "short session message: $(cat "$tmp/short.err")"
 [ $rc5 = 3 ] && grep -q '^verdict: below the acceptance limits: predicted .* deg > 0.001 deg' "$tmp/tight.out" ||
 	fail "--accept-rot 0.001: exit $rc5: $(grep verdict "$tmp/tight.out")"
-[ $rc6 = 1 ] && grep -q 'EC_ENUMERIC' "$tmp/roll.err" || fail "roll session: exit $rc6: $(cat "$tmp/roll.err")"
+# refused either way: degenerate (the axis spread test of the linear solve) or, when noise
+# spreads the selected axes past that test, below the acceptance limits
+{ [ $rc6 = 1 ] && grep -q 'EC_ENUMERIC' "$tmp/roll.err"; } ||
+	{ [ $rc6 = 3 ] && grep -q '^verdict: below the acceptance limits' "$tmp/roll.out"; } ||
+	fail "roll session not refused: exit $rc6: $(cat "$tmp/roll.err")"
 jq -e '.params.motion == "roll"' "$tmp/roll.json" >/dev/null || fail "roll truth has no params.motion"
 [ $rc7 = 2 ] && grep -q -- '--motion' "$tmp/e7" || fail "--motion spin: exit $rc7"
 echo "it_calibrate: ok"

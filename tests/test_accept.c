@@ -149,8 +149,15 @@ static void test_roll_session(void **state)
 {
 	(void)state;
 	make(300, 3, SYNTH_MOTION_ROLL);
-	/* every relative motion about one axis: degenerate */
-	assert_int_equal(calib_run(&s, NULL, &work, &rep), EC_ENUMERIC);
+	/* every relative motion about one axis: degenerate, or (when the noise spreads the
+	 * selected axes past the linear solve's spread test) refused by the gate */
+	int rc = calib_run(&s, NULL, &work, &rep);
+	if (rc != EC_ENUMERIC) {
+		assert_int_equal(rc, EC_OK);
+		struct accept_verdict v;
+		assert_int_equal(accept_judge_session(&s, CALIB_DEFAULT_THETA_T_DEG * M_PI / 180, &rep, NULL, &v), EC_OK);
+		assert_int_equal(v.kind, ACCEPT_BELOW);
+	}
 	struct guide_axes g;
 	assert_int_equal(guide_axes(&s, 15 * M_PI / 180, &g), EC_OK);
 	assert_true(g.counted > 100);

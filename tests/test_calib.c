@@ -342,6 +342,9 @@ static void test_cancel(void **state)
 
 	make_session(EC_MAX_FRAMES, 5, 1, 0);
 	cancel_while_running(CALIB_SELECT_VQ);
+	/* ALL stores every candidate: a session whose candidates fit, so that the job is
+	 * still running when cancelled rather than refused for capacity first */
+	make_session(1000, 5, 1, 0);
 	cancel_while_running(CALIB_SELECT_ALL);
 	atomic_store(&cancel_flag, 0);
 }
