@@ -65,8 +65,8 @@ trap cleanup EXIT
 
 # the test program: static, so the initramfs needs no shared libraries
 gcc -std=c11 -O2 -D_GNU_SOURCE -Wall -Wextra -Werror -I"$top/include" -static \
-	"$top/tests/vivid_capture.c" "$top/src/io/image_source.c" \
-	"$top/src/core/ec.c" "$top/src/core/rigid.c" -lpthread -lm -o "$work/vivid_capture"
+	"$top/tests/vivid_capture.c" "$top/src/io/image_source.c" "$top/src/io/jpeg.c" \
+	"$top/src/core/ec.c" "$top/src/core/rigid.c" -lturbojpeg -lpthread -lm -o "$work/vivid_capture"
 
 # the board to loop through the driver, and its truth
 cp "$top/tests/vision_k640.yml" "$work/k.yml"

@@ -40,6 +40,7 @@
 #include "endocal/config.h"
 #include "endocal/daemon.h"
 #include "endocal/ec.h"
+#include "endocal/imgfile.h"
 #include "endocal/vision.h"
 
 #define MAX_ITER_PER_TICK 100.0  /* healthy: ~10; spinning: > 1000 */
@@ -375,7 +376,7 @@ static void test_camera_opened_by_retry_not_fifo(void **state)
 	memset(grey, 128, sizeof grey);
 	for (int k = 0; k < 2; k++) {
 		snprintf(path, sizeof path, "%s/f%d.pgm", cam_dir, k);
-		assert_int_equal(vision_image_write(path, grey, FRAME_W, FRAME_H, FRAME_W), EC_OK);
+		assert_int_equal(imgfile_write(path, grey, FRAME_W, FRAME_H, FRAME_W), EC_OK);
 	}
 	snprintf(path, sizeof path, "%s/stamps.txt", cam_dir);
 	assert_int_equal(h_write_file(path, "0 f0.pgm\n33333333 f1.pgm\n"), 0);

@@ -13,6 +13,7 @@
 #include <unistd.h>
 
 #include "endocal/ec.h"
+#include "endocal/imgfile.h"
 #include "endocal/image_source.h"
 #include "endocal/synth.h"
 #include "vision_fixture.h"
@@ -388,7 +389,7 @@ static void make_session(void)
 		assert_int_equal(image_synth_render(r, fixture_pose(&rc.board, 100, 10 * k, 0, 0, 0, 0), k, img, W), EC_OK);
 		char p[256];
 		snprintf(p, sizeof p, "%s/f%d.png", dir, k);
-		assert_int_equal(vision_image_write(p, img, W, H, W), EC_OK);
+		assert_int_equal(imgfile_write(p, img, W, H, W), EC_OK);
 	}
 	image_synth_destroy(r);
 	char p[256];

@@ -8,6 +8,7 @@
 #include "ec_test.h"
 
 #include "../src/io/v4l2_source.c"
+#include "endocal/imgfile.h"
 
 #define FW 64
 #define FH 48
@@ -550,13 +551,13 @@ static void test_mjpeg(void **state)
 	fake_reset(V4L2_PIX_FMT_MJPEG, 0);
 	struct image_source *src = open_fake(0);
 	assert_int_equal(F.fmt, V4L2_PIX_FMT_MJPEG);
-	/* a real JPEG of a gradient, written by the shim */
+	/* a real JPEG of a gradient, written by imgfile (TurboJPEG) */
 	static uint8_t g[FW * FH];
 	for (int k = 0; k < FW * FH; k++)
 		g[k] = (uint8_t)(k % FW * 4);
 	char p[128];
 	snprintf(p, sizeof p, "/tmp/endocal-test-v4l2-%d.jpg", (int)getpid());
-	assert_int_equal(vision_image_write(p, g, FW, FH, FW), EC_OK);
+	assert_int_equal(imgfile_write(p, g, FW, FH, FW), EC_OK);
 	FILE *fp = fopen(p, "rb");
 	assert_non_null(fp);
 	int i = fake_frame(1, MONO, 7, 0);

@@ -11,6 +11,8 @@
 #include <unistd.h>
 
 #include "endocal/ec.h"
+#include "endocal/imgfile.h"
+#include "endocal/jpeg.h"
 #include "endocal/image_source.h"
 #include "endocal/vision.h"
 #include "vision_fixture.h"
@@ -397,17 +399,17 @@ static void test_image_files(void **state)
 	static uint8_t back[W * H];
 	uint32_t w = 0, h = 0;
 	const char *p = tmpfile_path("x.png");
-	assert_int_equal(vision_image_write(p, img, W, H, W), EC_OK);
-	assert_int_equal(vision_image_read(p, NULL, 0, &w, &h), EC_ECAPACITY);
+	assert_int_equal(imgfile_write(p, img, W, H, W), EC_OK);
+	assert_int_equal(imgfile_read(p, NULL, 0, &w, &h), EC_ECAPACITY);
 	assert_int_equal(w, W);
 	assert_int_equal(h, H);
-	assert_int_equal(vision_image_read(p, back, sizeof back, &w, &h), EC_OK);
+	assert_int_equal(imgfile_read(p, back, sizeof back, &w, &h), EC_OK);
 	assert_memory_equal(back, img, sizeof img);   /* PNG is lossless */
 	unlink(p);
 	/* JPEG: lossy, but the pose survives */
 	p = tmpfile_path("x.jpg");
-	assert_int_equal(vision_image_write(p, img, W, H, W), EC_OK);
-	assert_int_equal(vision_image_read(p, back, sizeof back, &w, &h), EC_OK);
+	assert_int_equal(imgfile_write(p, img, W, H, W), EC_OK);
+	assert_int_equal(imgfile_read(p, back, sizeof back, &w, &h), EC_OK);
 	assert_int_equal(vision_pose(g.ctx, back, W, H, W, &res), EC_OK);
 	assert_int_equal(res.verdict, VISION_POSE);
 	assert_true(ec_pose_trans_diff_mm(res.T_camera_from_grid, E) < POSE_TOL_MM);
@@ -418,16 +420,19 @@ static void test_image_files(void **state)
 	size_t n = fread(jpg, 1, sizeof jpg, f);
 	fclose(f);
 	static uint8_t dec[W * H];
-	assert_int_equal(vision_jpeg_decode(jpg, n, dec, W, H, W), EC_OK);
+	struct jpeg_codec *jc;
+	assert_int_equal(jpeg_codec_create(&jc), EC_OK);
+	assert_int_equal(jpeg_decode_grey(jc, jpg, n, dec, W, H, W), EC_OK);
 	assert_memory_equal(dec, back, sizeof dec);
-	assert_int_equal(vision_jpeg_decode(jpg, n, dec, W / 2, H, W), EC_EARG);
-	assert_int_equal(vision_jpeg_decode(jpg, n / 4, dec, W, H, W), EC_EPARSE);
+	assert_int_equal(jpeg_decode_grey(jc, jpg, n, dec, W / 2, H, W), EC_EARG);
+	assert_int_equal(jpeg_decode_grey(jc, jpg, n / 4, dec, W, H, W), EC_EPARSE);
+	jpeg_codec_destroy(jc);
 	unlink(p);
-	assert_int_equal(vision_image_read(p, back, sizeof back, &w, &h), EC_ENOTFOUND);
+	assert_int_equal(imgfile_read(p, back, sizeof back, &w, &h), EC_ENOTFOUND);
 	write_text(p, "not an image");
-	assert_int_equal(vision_image_read(p, back, sizeof back, &w, &h), EC_EPARSE);
+	assert_int_equal(imgfile_read(p, back, sizeof back, &w, &h), EC_EPARSE);
 	unlink(p);
-	assert_int_equal(vision_image_write(tmpfile_path("x.bmpx"), img, W, H, W), EC_EARG);
+	assert_int_equal(imgfile_write(tmpfile_path("x.bmpx"), img, W, H, W), EC_EARG);
 	rig_free(&g);
 }
 

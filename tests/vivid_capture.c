@@ -17,7 +17,8 @@
  * The V4L2 definitions for the output side come from including v4l2_source.c itself
  * (the house rule: only that file includes <linux/videodev2.h>).
  *
- * vivid offers no MJPEG, so the shim's JPEG decoder is not linked: a stub says so.
+ * vivid offers no MJPEG; the JPEG decoder (src/io/jpeg.c, TurboJPEG) is linked anyway,
+ * statically, as the V4L2 source needs it.
  */
 #include <math.h>
 #include <poll.h>
@@ -31,17 +32,6 @@
 #include "endocal/image_source.h"
 
 #include "../src/io/v4l2_source.c"
-
-int vision_jpeg_decode(const uint8_t *data, size_t n, uint8_t *grey, uint32_t width, uint32_t height, uint32_t stride)
-{
-	(void)data;
-	(void)n;
-	(void)grey;
-	(void)width;
-	(void)height;
-	(void)stride;
-	return EC_EPARSE;   /* not linked into this test program */
-}
 
 static int64_t now_ns(void)
 {

@@ -171,22 +171,7 @@ int vision_reproj_check(const struct vision_intrinsics *K, const struct vision_b
 			struct ec_pose H_tracker_from_marker, struct ec_pose E_camera_from_grid,
 			double *mean_px, double *mean_centroid_px);
 
-/* ---- image files (OpenCV imgcodecs) ---------------------------------------------- */
-
-/* Reads an image file (PNG, JPEG, PGM, ...) as 8-bit grey into buf (row stride = width).
- * If buf is NULL or cap too small, only *width and *height are set and EC_ECAPACITY returned
- * (so a caller can size its buffer). Returns EC_OK, EC_ENOTFOUND (no such file),
- * EC_EPARSE (not a decodable image), EC_ECAPACITY, EC_EARG. */
-int vision_image_read(const char *path, uint8_t *buf, size_t cap, uint32_t *width, uint32_t *height);
-
-/* Decodes an in-memory JPEG (a V4L2 MJPEG buffer) to grey; the size must be width x
- * height. Returns EC_OK, EC_EPARSE (undecodable), EC_EARG (size differs, NULL). */
-int vision_jpeg_decode(const uint8_t *data, size_t n, uint8_t *grey, uint32_t width, uint32_t height,
-		       uint32_t stride);
-
-/* Writes a grey image, PNG, JPEG or PGM by the file name's extension (.png .jpg .jpeg
- * .pgm, any case). Returns EC_OK, EC_EARG (NULL, empty, another extension), EC_ESYS. */
-int vision_image_write(const char *path, const uint8_t *grey, uint32_t width, uint32_t height,
-		       uint32_t stride);
+/* Image files and MJPEG frames are read and written by imgfile.h and jpeg.h (libpng and
+ * TurboJPEG), not through OpenCV: see docs/architecture.md, "Shared libraries". */
 
 #endif

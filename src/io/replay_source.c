@@ -1,7 +1,7 @@
 /*
  * replay_source.c — a recorded session played back as an image source: a directory of
  * PNG/JPEG frames and a time-stamp list ("<t_ns> <file>" per line). Frames are decoded
- * by the OpenCV shim (vision_image_read) in the producer thread of the ring, once each,
+ * by imgfile_read (imgfile.h) in the producer thread of the ring, once each,
  * straight into the ring slot. REALTIME pacing rebases the stamps onto CLOCK_MONOTONIC
  * (frame k due at now0 + t_k - t_0, stamped so) and honours their spacing; FREE hands the
  * frames out as fast as they are released, with the recorded stamps.
@@ -15,8 +15,8 @@
 #include <sys/stat.h>
 
 #include "endocal/ec.h"
+#include "endocal/imgfile.h"
 #include "endocal/image_source.h"
-#include "endocal/vision.h"
 #include "image_source_impl.h"
 
 struct replay_src {
@@ -158,7 +158,7 @@ static int replay_produce(void *user, uint64_t k, int64_t due_ns, uint8_t *grey,
 	char path[8192];
 	snprintf(path, sizeof path, "%s/%s", s->dir, name);
 	uint32_t w = 0, h = 0;
-	int rc = vision_image_read(path, grey, (size_t)s->base.width * s->base.height, &w, &h);
+	int rc = imgfile_read(path, grey, (size_t)s->base.width * s->base.height, &w, &h);
 	if (rc == EC_OK && (w != s->base.width || h != s->base.height))
 		rc = EC_ECAPACITY;
 	if (rc != EC_OK) {
@@ -222,7 +222,7 @@ int image_source_open_replay(const struct image_replay_config *cfg, struct image
 	char path[8192];
 	snprintf(path, sizeof path, "%s/%s", s->dir, s->file[0]);
 	uint32_t w = 0, h = 0;
-	rc = vision_image_read(path, NULL, 0, &w, &h);
+	rc = imgfile_read(path, NULL, 0, &w, &h);
 	if (rc != EC_ECAPACITY) {
 		replay_free(s);
 		return fail(err, rc == EC_OK ? EC_EPARSE : rc, "%s: %s", path, ec_strerror(rc == EC_OK ? EC_EPARSE : rc));

@@ -10,8 +10,8 @@
  * Pixel formats, in order of preference when not forced: GREY (no copy: the frame IS the
  * driver's buffer, which stays dequeued until release), YUYV (the Y bytes are copied
  * once into one of IMAGE_MAX_HELD grey buffers and the driver buffer is re-queued at
- * once), MJPEG only when nothing else is offered (decoded once by the OpenCV shim into a
- * grey buffer). Every buffer is checked: V4L2_BUF_FLAG_ERROR or a short payload -> dropped
+ * once), MJPEG only when nothing else is offered (decoded once, straight into a grey buffer,
+ * by TurboJPEG through jpeg.h; the decoder is created with the buffers). Every buffer is checked: V4L2_BUF_FLAG_ERROR or a short payload -> dropped
  * and counted; a time stamp that is not V4L2_BUF_FLAG_TIMESTAMP_MONOTONIC -> dropped and
  * reported (the device is refused at open already when QUERYBUF says so); sequence gaps
  * are added to the dropped count.
@@ -41,7 +41,7 @@
 
 #include "endocal/ec.h"
 #include "endocal/image_source.h"
-#include "endocal/vision.h"
+#include "endocal/jpeg.h"
 #include "image_source_impl.h"
 
 #define V4L2_MAX_BUFS 8
@@ -93,6 +93,7 @@ struct v4l2_src {
 	uint8_t *pool[IMAGE_MAX_HELD];
 	int pool_held[IMAGE_MAX_HELD];
 	size_t pool_size;
+	struct jpeg_codec *jpeg;    /* MJPEG only */
 	int have_seq;
 	uint32_t last_seq;
 	int64_t backoff_ns;
@@ -394,6 +395,11 @@ static int start(struct v4l2_src *s)
 			}
 		}
 	}
+	if (want == V4L2_PIX_FMT_MJPEG && !s->jpeg && jpeg_codec_create(&s->jpeg) != EC_OK) {
+		seterr(s, "out of memory (JPEG decoder)");
+		rc = EC_ESYS;
+		goto fail;
+	}
 	s->base.fd = s->fd;
 	s->base.width = s->width;
 	s->base.height = s->height;
@@ -461,8 +467,8 @@ static int v4l2_take(struct image_source *base, struct image_frame *out)
 			if (s->fourcc == V4L2_PIX_FMT_YUYV)
 				yuyv_to_grey(s->buf[b.index].start, s->bytesperline, s->width, s->height, s->pool[p],
 					     s->width);
-			else if (vision_jpeg_decode(s->buf[b.index].start, b.bytesused, s->pool[p], s->width, s->height,
-						    s->width) != EC_OK)
+			else if (jpeg_decode_grey(s->jpeg, s->buf[b.index].start, b.bytesused, s->pool[p], s->width,
+						  s->height, s->width) != EC_OK)
 				v = BUF_ERROR;
 		}
 		if (v != BUF_OK) {
@@ -580,6 +586,7 @@ static void v4l2_close(struct image_source *base)
 	teardown(s);
 	for (int i = 0; i < IMAGE_MAX_HELD; i++)
 		free(s->pool[i]);
+	jpeg_codec_destroy(s->jpeg);
 	free(s);
 }
 

@@ -2,7 +2,8 @@
  * vision.cpp — OpenCV behind the C interface of vision.h: chessboard corners with
  * sub-pixel refinement, the board's orientation fixed from its square colours, the grid
  * pose by solvePnP, Zhang's intrinsics (calibrateCamera), FileStorage intrinsics files,
- * projection and the first paper's reprojection check, image files.
+ * projection and the first paper's reprojection check. Image files are not here
+ * (imgfile.h: libpng and TurboJPEG, so nothing links OpenCV's imgcodecs).
  *
  * Corner order (vision.h fixes the board frame): cv::findChessboardCorners returns the
  * C x R corners row by row, but it may start at any of the board's ends. The four
@@ -21,7 +22,6 @@
  */
 #include <opencv2/calib3d.hpp>
 #include <opencv2/core.hpp>
-#include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 #include <opencv2/core/utils/logger.hpp>
 
@@ -772,88 +772,5 @@ extern "C" int vision_reproj_check(const struct vision_intrinsics *K, const stru
 		return EC_OK;
 	} catch (...) {
 		return EC_ENUMERIC;
-	}
-}
-
-/* ---- image files ---------------------------------------------------------------------- */
-
-extern "C" int vision_image_read(const char *path, uint8_t *buf, size_t cap, uint32_t *width, uint32_t *height)
-{
-	if (!path || !width || !height)
-		return EC_EARG;
-	if (!file_exists(path))
-		return EC_ENOTFOUND;
-	try {
-		cv::Mat m = cv::imread(path, cv::IMREAD_GRAYSCALE);
-		if (m.empty() || m.type() != CV_8UC1)
-			return EC_EPARSE;
-		size_t need = (size_t)m.cols * m.rows;
-		if (!buf || cap < need) {
-			*width = (uint32_t)m.cols;
-			*height = (uint32_t)m.rows;
-			return EC_ECAPACITY;
-		}
-		for (int r = 0; r < m.rows; r++)
-			std::memcpy(buf + (size_t)r * m.cols, m.ptr(r), (size_t)m.cols);
-		*width = (uint32_t)m.cols;
-		*height = (uint32_t)m.rows;
-		return EC_OK;
-	} catch (...) {
-		return EC_EPARSE;
-	}
-}
-
-extern "C" int vision_jpeg_decode(const uint8_t *data, size_t n, uint8_t *grey, uint32_t width, uint32_t height,
-				  uint32_t stride)
-{
-	if (!data || !grey || n == 0 || width == 0 || height == 0 || stride < width || n > (size_t)INT32_MAX)
-		return EC_EARG;
-	/* a truncated frame (lost USB packets) still "decodes" with libjpeg filling the rest:
-	 * insist on the start and end markers */
-	size_t end = n;
-	while (end > 2 && data[end - 1] == 0)
-		end--;
-	if (n < 4 || data[0] != 0xff || data[1] != 0xd8 || data[end - 2] != 0xff || data[end - 1] != 0xd9)
-		return EC_EPARSE;
-	try {
-		cv::Mat src(1, (int)n, CV_8UC1, const_cast<uint8_t *>(data));
-		/* decode straight into the caller's buffer: Mat::create keeps it when the size and
-		 * type already match, so the frame is written once */
-		cv::Mat dst((int)height, (int)width, CV_8UC1, grey, stride);
-		cv::Mat res = cv::imdecode(src, cv::IMREAD_GRAYSCALE, &dst);
-		if (res.empty() || res.type() != CV_8UC1)
-			return EC_EPARSE;
-		if (res.cols != (int)width || res.rows != (int)height)
-			return EC_EARG;
-		if (res.data != grey)
-			for (uint32_t r = 0; r < height; r++)
-				std::memcpy(grey + (size_t)r * stride, res.ptr((int)r), width);
-		return EC_OK;
-	} catch (...) {
-		return EC_EPARSE;
-	}
-}
-
-extern "C" int vision_image_write(const char *path, const uint8_t *grey, uint32_t width, uint32_t height,
-				  uint32_t stride)
-{
-	if (!path || !grey || width == 0 || height == 0 || stride < width)
-		return EC_EARG;
-	try {
-		std::string p(path);
-		std::string lower;
-		for (char ch : p)
-			lower += (char)std::tolower((unsigned char)ch);
-		auto ends = [&](const char *e) {
-			size_t l = std::strlen(e);
-			return lower.size() >= l && lower.compare(lower.size() - l, l, e) == 0;
-		};
-		std::string out = p;
-		if (!ends(".png") && !ends(".jpg") && !ends(".jpeg") && !ends(".pgm"))
-			return EC_EARG;
-		cv::Mat m((int)height, (int)width, CV_8UC1, const_cast<uint8_t *>(grey), stride);
-		return cv::imwrite(out, m) ? EC_OK : EC_ESYS;
-	} catch (...) {
-		return EC_ESYS;
 	}
 }

@@ -13,6 +13,7 @@
 
 #include "cli.h"
 #include "endocal/ec.h"
+#include "endocal/imgfile.h"
 #include "endocal/vision.h"
 #include "vision_cli.h"
 
@@ -59,12 +60,12 @@ static int cmd_intrinsics(int argc, char **argv)
 	int status = 0;
 	for (int k = 0; k < n_img && corners; k++) {
 		uint32_t w = 0, h = 0;
-		int rc = vision_image_read(images[k], img, cap, &w, &h);
+		int rc = imgfile_read(images[k], img, cap, &w, &h);
 		if (rc == EC_ECAPACITY) {
 			free(img);
 			cap = (size_t)w * h;
 			img = malloc(cap);
-			rc = img ? vision_image_read(images[k], img, cap, &w, &h) : EC_ESYS;
+			rc = img ? imgfile_read(images[k], img, cap, &w, &h) : EC_ESYS;
 		}
 		if (rc) {
 			fprintf(stderr, "endocal intrinsics: %s: cannot read the image: %s\n", images[k], ec_strerror(rc));

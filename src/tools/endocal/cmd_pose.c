@@ -14,6 +14,7 @@
 
 #include "cli.h"
 #include "endocal/ec.h"
+#include "endocal/imgfile.h"
 #include "endocal/json.h"
 #include "endocal/vision.h"
 #include "vision_cli.h"
@@ -121,12 +122,12 @@ static int cmd_pose(int argc, char **argv)
 	int failed = 0;
 	for (int k = 0; k < n_img; k++) {
 		uint32_t w = 0, h = 0;
-		rc = vision_image_read(images[k], img, cap, &w, &h);
+		rc = imgfile_read(images[k], img, cap, &w, &h);
 		if (rc == EC_ECAPACITY) {
 			free(img);
 			cap = (size_t)w * h;
 			img = malloc(cap);
-			rc = img ? vision_image_read(images[k], img, cap, &w, &h) : EC_ESYS;
+			rc = img ? imgfile_read(images[k], img, cap, &w, &h) : EC_ESYS;
 		}
 		char msg[600] = "";
 		if (rc == EC_OK && cfg.K.width && (w != cfg.K.width || h != cfg.K.height)) {

@@ -25,6 +25,7 @@
 
 #include "cli.h"
 #include "endocal/ec.h"
+#include "endocal/imgfile.h"
 #include "endocal/image_source.h"
 #include "endocal/json.h"
 #include "endocal/synth.h"
@@ -163,7 +164,7 @@ static int cmd_render(int argc, char **argv)
 			char name[64];
 			snprintf(name, sizeof name, "frame_%05u.png", i);
 			snprintf(path, sizeof path, "%s/%s", opt[OUTDIR], name);
-			if (image_synth_render(r, E, i, img, sc.K.width) || vision_image_write(path, img, sc.K.width, sc.K.height, sc.K.width)) {
+			if (image_synth_render(r, E, i, img, sc.K.width) || imgfile_write(path, img, sc.K.width, sc.K.height, sc.K.width)) {
 				fprintf(stderr, "endocal render: %s: cannot render or write\n", path);
 				status = 1;
 				break;
@@ -207,7 +208,7 @@ static int cmd_render(int argc, char **argv)
 		if (image_synth_render(r, E, 0, img, sc.K.width)) {
 			fprintf(stderr, "endocal render: the pose is not finite\n");
 			status = 2;
-		} else if (vision_image_write(opt[OUT], img, sc.K.width, sc.K.height, sc.K.width)) {
+		} else if (imgfile_write(opt[OUT], img, sc.K.width, sc.K.height, sc.K.width)) {
 			fprintf(stderr, "endocal render: --out: cannot write %s (.png, .jpg or .pgm)\n", opt[OUT]);
 			status = 1;
 		} else {
