@@ -31,7 +31,7 @@ endif
 
 CC := gcc
 CXX := g++
-PKG_LIBS := opencv4 libserialport lcm libsystemd libturbojpeg libpng
+PKG_LIBS := opencv4 libserialport lcm libturbojpeg libpng
 # recursive (=) so pkg-config runs after `make deps` has installed the packages
 PKG_CFLAGS = $(shell pkg-config --cflags eigen3 opencv4 lcm 2>/dev/null)
 PKG_LDLIBS = $(shell pkg-config --libs $(PKG_LIBS) 2>/dev/null)
@@ -74,7 +74,7 @@ TESTS := $(TEST_C:tests/%.c=$(BUILD)/tests/%) $(TEST_CXX:tests/%.cpp=$(BUILD)/te
 
 # Debian 12 packages: build, test and demo needs
 DEB_PKGS := gcc g++ make pkg-config libopencv-dev libeigen3-dev libserialport-dev \
-  libturbojpeg0-dev libpng-dev liblcm-dev liblcm-bin libglib2.0-dev libcmocka-dev libsystemd-dev systemd iproute2 util-linux jq \
+  libturbojpeg0-dev libpng-dev liblcm-dev liblcm-bin libglib2.0-dev libcmocka-dev systemd iproute2 util-linux jq \
   clang libclang-rt-14-dev \
   qemu-system-x86 busybox-static cpio kmod
 

@@ -1,10 +1,12 @@
 /*
- * test_notify.c — the sd_notify wrapper against a datagram socket acting as systemd's
- * NOTIFY_SOCKET: the exact messages, status flattening and truncation, the watchdog
- * period from WATCHDOG_USEC/WATCHDOG_PID, and the no-op outside systemd.
+ * test_notify.c — our sd_notify protocol (no libsystemd) against a datagram socket
+ * acting as systemd's NOTIFY_SOCKET: the exact messages, status flattening and truncation,
+ * the watchdog period from WATCHDOG_USEC/WATCHDOG_PID, an abstract socket name, and the
+ * no-op outside systemd.
  */
 #include "ec_test.h"
 
+#include <stddef.h>
 #include <string.h>
 #include <sys/socket.h>
 #include <sys/un.h>
@@ -84,6 +86,30 @@ static void test_send_failure(void **state)
 	setenv("NOTIFY_SOCKET", path, 1);
 }
 
+/* systemd may hand out an abstract socket: '@' stands for the leading NUL */
+static void test_abstract_socket(void **state)
+{
+	(void)state;
+	char name[64];
+	snprintf(name, sizeof name, "@endocal-test-notify-%d", (int)getpid());
+	int s = socket(AF_UNIX, SOCK_DGRAM | SOCK_CLOEXEC, 0);
+	assert_true(s >= 0);
+	struct sockaddr_un a = {.sun_family = AF_UNIX};
+	memcpy(a.sun_path + 1, name + 1, strlen(name) - 1);
+	assert_int_equal(bind(s, (struct sockaddr *)&a, (socklen_t)(offsetof(struct sockaddr_un, sun_path) + strlen(name))), 0);
+	setenv("NOTIFY_SOCKET", name, 1);
+	assert_int_equal(notify_status("abstract"), EC_OK);
+	char buf[64];
+	ssize_t n = recv(s, buf, sizeof buf - 1, MSG_DONTWAIT);
+	assert_true(n > 0);
+	buf[n] = 0;
+	assert_string_equal(buf, "STATUS=abstract");
+	close(s);
+	setenv("NOTIFY_SOCKET", "relative/path", 1);   /* neither form: refused, not sent somewhere */
+	assert_int_equal(notify_watchdog(), EC_ESYS);
+	setenv("NOTIFY_SOCKET", path, 1);
+}
+
 static void test_outside_systemd(void **state)
 {
 	(void)state;
@@ -118,6 +144,7 @@ int main(void)
 	const struct CMUnitTest tests[] = {
 		cmocka_unit_test(test_messages),
 		cmocka_unit_test(test_send_failure),
+		cmocka_unit_test(test_abstract_socket),
 		cmocka_unit_test(test_outside_systemd),
 		cmocka_unit_test(test_watchdog_period),
 	};

@@ -1,7 +1,7 @@
 /*
  * notify.h — the daemon's messages to systemd (sd_notify protocol, Type=notify units).
  *
- * src/daemon/notify.c is the only file that includes <systemd/sd-daemon.h>. Outside
+ * src/daemon/notify.c speaks the protocol itself (no libsystemd: see there). Outside
  * systemd (no NOTIFY_SOCKET in the environment) every call is a harmless no-op that
  * returns EC_ENOTFOUND, so the daemon runs the same from a shell.
  *
