@@ -4,7 +4,7 @@
 #   - ldd: endocald at most DAEMON_MAX libraries, endocal at most CLI_MAX, polaris-sim
 #     at most SIM_MAX (the vDSO not counted, ld.so counted);
 #   - none of them maps a shared OpenCV, GDAL, X11/GL, poppler, curl, ODBC or OpenEXR
-#     library, and only endocald maps libsystemd;
+#     library, nor libsystemd (notify.c speaks the protocol itself);
 #   - the running daemon (polaris-sim tracker, synthetic camera, vision worker busy)
 #     maps no library beyond ldd's list except libtbbmalloc (TBB loads it itself), read
 #     from /proc/PID/maps: nothing is dlopen'ed behind the limit's back.
@@ -15,10 +15,10 @@ here=$(cd "$(dirname "$0")" && pwd)
 build=$(cd "${1:?usage: it_binary_libs.sh BUILD}" && pwd)
 dm_netns "$0" "$build"
 DM_NAME=it_binary_libs
-DAEMON_MAX=26
+DAEMON_MAX=19
 CLI_MAX=19
 SIM_MAX=5
-FORBIDDEN='libopencv_|libgdal|libX11|libxcb|libGL|libpoppler|libcurl|libodbc|libOpenEXR|libIlm|libavcodec|libgstreamer'
+FORBIDDEN='libopencv_|libsystemd|libgcrypt|libgdal|libX11|libxcb|libGL|libpoppler|libcurl|libodbc|libOpenEXR|libIlm|libavcodec|libgstreamer'
 
 dm_setup "$build"
 libs() { ldd "$1" | awk '/=> \// {print $3} /^\t\// {print $1}' | xargs -r -n1 basename | sort -u; }
@@ -35,7 +35,6 @@ check_bin() {   # name max
 check_bin endocald $DAEMON_MAX
 check_bin endocal $CLI_MAX
 check_bin polaris-sim $SIM_MAX
-libs "$BIN/endocal" | grep -q libsystemd && fail "endocal maps libsystemd (only the daemon notifies systemd)"
 
 # the running daemon
 dm_session 200 5
