@@ -43,7 +43,9 @@ int jpeg_size(struct jpeg_codec *c, const uint8_t *data, size_t n, uint32_t *wid
 {
 	if (!c || !data || n == 0 || n > 0xffffffffu || !width || !height)
 		return EC_EARG;
-	int w, h, sub, cs;
+	/* a stream of tables only (SOI ... EOI, no frame) returns 0 and leaves the outputs
+	 * as they were: start them at 0 so that it counts as "no JPEG" */
+	int w = 0, h = 0, sub = -1, cs = -1;
 	if (tjDecompressHeader3(c->dec, data, (unsigned long)n, &w, &h, &sub, &cs) != 0 || w <= 0 || h <= 0)
 		return EC_EPARSE;
 	*width = (uint32_t)w;

@@ -1,0 +1,126 @@
+/*
+ * test_jpeg.c — the TurboJPEG wrapper (jpeg.h) on real JPEG bytes it encodes itself:
+ * the size from the header, decoding into a strided buffer (padding untouched), the
+ * whole-frame rule (no EOI: refused; zero padding after EOI: accepted), damaged entropy
+ * data refused, a size mismatch, and the argument checks.
+ */
+#include "ec_test.h"
+
+#include <string.h>
+
+#include "endocal/ec.h"
+#include "endocal/jpeg.h"
+
+#define W 64
+#define H 48
+#define STRIDE 80
+
+static uint8_t img[H * W];
+
+static void make_image(void)
+{
+	/* smooth (JPEG keeps it within a few grey levels) with a square of contrast */
+	for (int r = 0; r < H; r++)
+		for (int c = 0; c < W; c++)
+			img[r * W + c] = (uint8_t)(40 + 2 * c + r + ((r / 16 + c / 16) % 2 ? 60 : 0));
+}
+
+static int max_diff(const uint8_t *a, const uint8_t *b, int stride_b)
+{
+	int m = 0;
+	for (int r = 0; r < H; r++)
+		for (int c = 0; c < W; c++) {
+			int d = abs((int)a[r * W + c] - (int)b[r * stride_b + c]);
+			m = d > m ? d : m;
+		}
+	return m;
+}
+
+static void test_round_trip(void **state)
+{
+	(void)state;
+	make_image();
+	struct jpeg_codec *c;
+	assert_int_equal(jpeg_codec_create(&c), EC_OK);
+	uint8_t *jpg = NULL;
+	size_t n = 0;
+	assert_int_equal(jpeg_encode_grey(c, img, W, H, W, 95, &jpg, &n), EC_OK);
+	assert_true(n > 100 && jpg[0] == 0xff && jpg[1] == 0xd8 && jpg[n - 2] == 0xff && jpg[n - 1] == 0xd9);
+	uint32_t w = 0, h = 0;
+	assert_int_equal(jpeg_size(c, jpg, n, &w, &h), EC_OK);
+	assert_int_equal(w, W);
+	assert_int_equal(h, H);
+
+	static uint8_t out[H * STRIDE];
+	memset(out, 0xa5, sizeof out);
+	assert_int_equal(jpeg_decode_grey(c, jpg, n, out, W, H, STRIDE), EC_OK);
+	assert_true(max_diff(img, out, STRIDE) <= 8);
+	for (int r = 0; r < H; r++)
+		for (int k = W; k < STRIDE; k++)
+			assert_int_equal(out[r * STRIDE + k], 0xa5);   /* the stride's padding is not written */
+
+	/* a driver's zero padding after EOI is accepted; the same pixels come out */
+	static uint8_t padded[8192 + 64];
+	assert_true(n + 64 <= sizeof padded);
+	memcpy(padded, jpg, n);
+	memset(padded + n, 0, 64);
+	static uint8_t out2[H * STRIDE];
+	memset(out2, 0xa5, sizeof out2);
+	assert_int_equal(jpeg_decode_grey(c, padded, n + 64, out2, W, H, STRIDE), EC_OK);
+	assert_memory_equal(out, out2, sizeof out);
+	jpeg_free(jpg);
+	jpeg_codec_destroy(c);
+}
+
+static void test_refusals(void **state)
+{
+	(void)state;
+	make_image();
+	struct jpeg_codec *c;
+	assert_int_equal(jpeg_codec_create(&c), EC_OK);
+	uint8_t *jpg = NULL;
+	size_t n = 0;
+	assert_int_equal(jpeg_encode_grey(c, img, W, H, W, 90, &jpg, &n), EC_OK);
+	static uint8_t out[H * W];
+	/* truncated (lost USB packets): no EOI */
+	assert_int_equal(jpeg_decode_grey(c, jpg, n / 2, out, W, H, W), EC_EPARSE);
+	/* EOI present but the entropy data cut out of the middle */
+	static uint8_t cut[8192];
+	size_t half = n / 2;
+	memcpy(cut, jpg, half);
+	memcpy(cut + half, jpg + n - 2, 2);
+	assert_int_equal(jpeg_decode_grey(c, cut, half + 2, out, W, H, W), EC_EPARSE);
+	/* another size than the caller's buffer */
+	assert_int_equal(jpeg_decode_grey(c, jpg, n, out, W / 2, H, W), EC_EARG);
+	assert_int_equal(jpeg_decode_grey(c, jpg, n, out, W, H + 1, W), EC_EARG);
+	/* not a JPEG at all (SOI, junk, EOI: libjpeg reads it as a stream of tables only) */
+	static const uint8_t junk[] = {0xff, 0xd8, 'n', 'o', 't', 0xff, 0xd9};
+	uint32_t w, h;
+	assert_int_equal(jpeg_size(c, junk, sizeof junk, &w, &h), EC_EPARSE);
+	assert_int_equal(jpeg_decode_grey(c, junk, sizeof junk, out, W, H, W), EC_EPARSE);
+	/* arguments */
+	assert_int_equal(jpeg_decode_grey(NULL, jpg, n, out, W, H, W), EC_EARG);
+	assert_int_equal(jpeg_decode_grey(c, jpg, n, out, W, H, W - 1), EC_EARG);
+	assert_int_equal(jpeg_decode_grey(c, jpg, 0, out, W, H, W), EC_EARG);
+	assert_int_equal(jpeg_size(c, NULL, n, &w, &h), EC_EARG);
+	uint8_t *o2 = NULL;
+	size_t n2 = 0;
+	assert_int_equal(jpeg_encode_grey(c, img, W, H, W, 0, &o2, &n2), EC_EARG);
+	assert_int_equal(jpeg_encode_grey(c, img, W, H, W, 101, &o2, &n2), EC_EARG);
+	assert_int_equal(jpeg_encode_grey(c, img, W, H, W - 1, 90, &o2, &n2), EC_EARG);
+	assert_null(o2);
+	assert_int_equal(jpeg_codec_create(NULL), EC_EARG);
+	jpeg_free(jpg);
+	jpeg_codec_destroy(c);
+	jpeg_codec_destroy(NULL);
+	jpeg_free(NULL);
+}
+
+int main(void)
+{
+	const struct CMUnitTest tests[] = {
+		cmocka_unit_test(test_round_trip),
+		cmocka_unit_test(test_refusals),
+	};
+	return cmocka_run_group_tests(tests, NULL, NULL);
+}
