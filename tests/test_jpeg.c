@@ -36,15 +36,24 @@ static int max_diff(const uint8_t *a, const uint8_t *b, int stride_b)
 	return m;
 }
 
-static void test_round_trip(void **state)
+/* a codec and the test image encoded at the given quality */
+static struct jpeg_codec *encoded(int quality, uint8_t **jpg, size_t *n)
 {
-	(void)state;
 	make_image();
 	struct jpeg_codec *c;
 	assert_int_equal(jpeg_codec_create(&c), EC_OK);
-	uint8_t *jpg = NULL;
-	size_t n = 0;
-	assert_int_equal(jpeg_encode_grey(c, img, W, H, W, 95, &jpg, &n), EC_OK);
+	*jpg = NULL;
+	*n = 0;
+	assert_int_equal(jpeg_encode_grey(c, img, W, H, W, quality, jpg, n), EC_OK);
+	return c;
+}
+
+static void test_round_trip(void **state)
+{
+	(void)state;
+	uint8_t *jpg;
+	size_t n;
+	struct jpeg_codec *c = encoded(95, &jpg, &n);
 	assert_true(n > 100 && jpg[0] == 0xff && jpg[1] == 0xd8 && jpg[n - 2] == 0xff && jpg[n - 1] == 0xd9);
 	uint32_t w = 0, h = 0;
 	assert_int_equal(jpeg_size(c, jpg, n, &w, &h), EC_OK);
@@ -75,12 +84,9 @@ static void test_round_trip(void **state)
 static void test_refusals(void **state)
 {
 	(void)state;
-	make_image();
-	struct jpeg_codec *c;
-	assert_int_equal(jpeg_codec_create(&c), EC_OK);
-	uint8_t *jpg = NULL;
-	size_t n = 0;
-	assert_int_equal(jpeg_encode_grey(c, img, W, H, W, 90, &jpg, &n), EC_OK);
+	uint8_t *jpg;
+	size_t n;
+	struct jpeg_codec *c = encoded(90, &jpg, &n);
 	static uint8_t out[H * W];
 	/* truncated (lost USB packets): no EOI */
 	assert_int_equal(jpeg_decode_grey(c, jpg, n / 2, out, W, H, W), EC_EPARSE);
