@@ -74,7 +74,7 @@ TESTS := $(TEST_C:tests/%.c=$(BUILD)/tests/%) $(TEST_CXX:tests/%.cpp=$(BUILD)/te
 
 # Debian 12 packages: build, test and demo needs
 DEB_PKGS := gcc g++ make pkg-config libopencv-dev libeigen3-dev libserialport-dev \
-  libturbojpeg0-dev libpng-dev liblcm-dev liblcm-bin libglib2.0-dev libcmocka-dev systemd iproute2 util-linux jq \
+  libturbojpeg0-dev libpng-dev libtbb-dev zlib1g-dev liblcm-dev liblcm-bin libglib2.0-dev libcmocka-dev systemd iproute2 util-linux jq \
   clang libclang-rt-14-dev \
   qemu-system-x86 busybox-static cpio kmod
 
