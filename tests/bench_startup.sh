@@ -56,8 +56,8 @@ table=$(
 	row '`endocal calibrate --json`, 270 fr' "$(nlibs "$BIN/endocal")" "$c_wall" "$c_min" "$c_cpu" "$(awk -v k="$c_rss" 'BEGIN{printf "%.1f", k/1024}')"
 	echo
 	echo "endocald running (polaris-sim tracker, synthetic camera, vision worker): VmRSS"
-	echo "$(awk -v k="$rss_kb" 'BEGIN{printf "%.1f", k/1024}') MB (peak VmHWM $(awk -v k="$hwm_kb" 'BEGIN{printf "%.1f", k/1024}') MB), $n_mapped shared libraries mapped (/proc/PID/maps, ld.so and the vDSO's"
-	echo "page excepted: ldd counts those two)."
+	echo "$(awk -v k="$rss_kb" 'BEGIN{printf "%.1f", k/1024}') MB (peak VmHWM $(awk -v k="$hwm_kb" 'BEGIN{printf "%.1f", k/1024}') MB) 2 s after tracker and camera came up; $n_mapped shared"
+	echo "libraries mapped (/proc/PID/maps: ldd's list and libtbbmalloc, which TBB loads itself)."
 )
 libs_md=$(echo "$mapped" | sed 's|.*/||; s|^|`|; s|$|`|' | paste -sd ' ')
 {
@@ -66,10 +66,11 @@ libs_md=$(echo "$mapped" | sed 's|.*/||; s|^|`|; s|$|`|' | paste -sd ' ')
 	echo "Machine: $machine"
 	echo
 	echo "Produced by \`make bench\` (tests/bench_startup.sh); numbers from the last run."
-	echo "\"libraries\": shared libraries the binary maps at start (\`ldd\`, the vDSO included);"
-	echo "wall: fork to exit; CPU: user + system of the process (rusage); RSS: peak resident"
-	echo "set. \`endocal version\` and \`endocald --version\` do nothing but start and print:"
-	echo "their time is the start-up every command pays (dynamic loading, relocation, static"
+	echo "\"libraries\": shared libraries the binary maps at start (\`ldd\`: ld.so counted, the vDSO not;"
+	echo "the list and the reasons: docs/architecture.md, \"Shared libraries\"); wall: fork to exit;"
+	echo "CPU: user + system of the process (rusage); RSS: peak resident set. \`endocal version\`"
+	echo "and \`endocald --version\` do nothing but start and print: their time is the start-up"
+	echo "every command pays (dynamic loading, relocation, static"
 	echo "constructors). Targets (issue 9): \`endocal version\` under 10 ms, endocald under 30 MB"
 	echo "after start-up, the 270-frame calibrate process approaching 20 ms (its calibration"
 	echo "itself is in docs/bench-calibration.md)."
