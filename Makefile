@@ -12,7 +12,7 @@
 #   src/lcmtypes/*.lcm                                       -> generated C in $(BUILD)/gen
 #   src/tools/NAME/*.c                                       -> $(BUILD)/bin/NAME
 #   src/daemon/endocald.c (the daemon's main)                -> $(BUILD)/bin/endocald
-#   src/link/*.c: linked into the binaries only (not the library, not the tests)
+#   src/link/*.c                                             -> every binary (not the library, not the tests)
 #   tests/test_NAME.c or .cpp                                -> $(BUILD)/tests/test_NAME
 # Extra link flags for one test: LDFLAGS_test_NAME = ...
 
@@ -45,14 +45,14 @@ LDLIBS = $(PKG_LDLIBS) -lcmocka -lpthread -lm
 # The binaries (not the tests) link the OpenCV modules they call statically: calib3d
 # (findChessboardCorners, solvePnP, calibrateCamera, calibrateHandEye) and what it needs,
 # features2d, flann, imgproc (cornerSubPix), core. The linker takes only the archive
-# members that are referenced, so no relocation of 6 MB of shared OpenCV code at every
-# start and no libGLX/X11 (core's OpenGL interop is answered by src/link/no_glx.c).
+# members that are referenced, so no dynamic relocation of the shared OpenCV libraries at
+# every start and no libGLX/X11 (core's OpenGL interop is answered by src/link/no_glx.c).
 # libopencv_core's own dependencies stay shared (its NEEDED list: tbb, lapack, blas, z).
 # docs/architecture.md "Shared libraries" has the resulting list and the reasons.
 CV_MODULES := calib3d features2d flann imgproc core
 CV_STATIC = -Wl,-Bstatic $(CV_MODULES:%=-lopencv_%) -Wl,-Bdynamic -ltbb -l:liblapack.so.3 -l:libblas.so.3 -lz -ldl
 BIN_LDLIBS = $(CV_STATIC) $(shell pkg-config --libs $(filter-out opencv4,$(PKG_LIBS)) 2>/dev/null) -lpthread -lm
-BIN_OBJ = $(BUILD)/obj/src/link/no_glx.o
+BIN_OBJ = $(patsubst %.c,$(BUILD)/obj/%.o,$(wildcard src/link/*.c))
 # test_alloc replaces the allocator to count every heap call of the calibration path (tests/test_alloc.c)
 LDFLAGS_test_alloc = -ldl
 LDFLAGS_test_ndi_driver = -Wl,--wrap=malloc,--wrap=calloc,--wrap=realloc
