@@ -93,8 +93,10 @@ int jpeg_encode_grey(struct jpeg_codec *c, const uint8_t *grey, uint32_t width, 
 		return EC_ESYS;
 	unsigned char *buf = NULL;
 	unsigned long size = 0;
+	/* TJFLAG_ACCURATEDCT: libjpeg's default (islow) DCT, as OpenCV's imwrite used; TurboJPEG
+	 * would otherwise take the fast, less exact one */
 	if (tjCompress2(c->enc, grey, (int)width, (int)stride, (int)height, TJPF_GRAY, &buf, &size, TJSAMP_GRAY,
-			quality, 0) != 0) {
+			quality, TJFLAG_ACCURATEDCT) != 0) {
 		tjFree(buf);
 		return EC_ESYS;
 	}
