@@ -10,9 +10,10 @@
  * Pixel formats, in order of preference when not forced: GREY (no copy: the frame IS the
  * driver's buffer, which stays dequeued until release), YUYV (the Y bytes are copied
  * once into one of IMAGE_MAX_HELD grey buffers and the driver buffer is re-queued at
- * once), MJPEG only when nothing else is offered (decoded once, straight into a grey buffer,
- * by TurboJPEG through jpeg.h; the decoder is created with the buffers). Every buffer is checked: V4L2_BUF_FLAG_ERROR or a short payload -> dropped
- * and counted; a time stamp that is not V4L2_BUF_FLAG_TIMESTAMP_MONOTONIC -> dropped and
+ * once), MJPEG only when nothing else is offered (decoded once, straight into a grey
+ * buffer, by TurboJPEG through jpeg.h; the decoder is created with the buffers). Every
+ * buffer is checked: V4L2_BUF_FLAG_ERROR, a short payload or an undecodable MJPEG frame
+ * -> dropped and counted; a time stamp that is not V4L2_BUF_FLAG_TIMESTAMP_MONOTONIC -> dropped and
  * reported (the device is refused at open already when QUERYBUF says so); sequence gaps
  * are added to the dropped count.
  *
