@@ -1,6 +1,6 @@
 /*
  * replay_source.c — a recorded session played back as an image source: a directory of
- * PNG/JPEG frames and a time-stamp list ("<t_ns> <file>" per line). Frames are decoded
+ * PNG/JPEG/PGM frames and a time-stamp list ("<t_ns> <file>" per line). Frames are decoded
  * by imgfile_read (imgfile.h) in the producer thread of the ring, once each,
  * straight into the ring slot. REALTIME pacing rebases the stamps onto CLOCK_MONOTONIC
  * (frame k due at now0 + t_k - t_0, stamped so) and honours their spacing; FREE hands the

@@ -13,9 +13,9 @@
  * once), MJPEG only when nothing else is offered (decoded once, straight into a grey
  * buffer, by TurboJPEG through jpeg.h; the decoder is created with the buffers). Every
  * buffer is checked: V4L2_BUF_FLAG_ERROR, a short payload or an undecodable MJPEG frame
- * -> dropped and counted; a time stamp that is not V4L2_BUF_FLAG_TIMESTAMP_MONOTONIC -> dropped and
- * reported (the device is refused at open already when QUERYBUF says so); sequence gaps
- * are added to the dropped count.
+ * -> dropped and counted; a time stamp that is not V4L2_BUF_FLAG_TIMESTAMP_MONOTONIC ->
+ * dropped and reported (the device is refused at open already when QUERYBUF says so);
+ * sequence gaps are added to the dropped count.
  *
  * Loss and recovery: POLLERR/POLLHUP/POLLNVAL in service, or ENODEV/EIO (or any other
  * DQBUF/QBUF failure) in take, close the fd and unmap every buffer the caller does not
