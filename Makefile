@@ -47,10 +47,14 @@ LDLIBS = $(PKG_LDLIBS) -lcmocka -lpthread -lm
 # features2d, flann, imgproc (cornerSubPix), core. The linker takes only the archive
 # members that are referenced, so no dynamic relocation of the shared OpenCV libraries at
 # every start and no libGLX/X11 (core's OpenGL interop is answered by src/link/no_glx.c).
-# libopencv_core's own dependencies stay shared (its NEEDED list: tbb, lapack, blas, z).
+# Of libopencv_core's own dependencies (its NEEDED list: tbb, lapack, blas, z) LAPACK and
+# BLAS are static too (reference LAPACK from liblapack-dev/libblas-dev, with the gfortran
+# runtime it needs): loading liblapack.so.3, libblas, libgfortran and libquadmath cost
+# ~2 ms of every start for a few routines; tbb and z stay shared.
 # docs/architecture.md "Shared libraries" has the resulting list and the reasons.
 CV_MODULES := calib3d features2d flann imgproc core
-CV_STATIC = -Wl,-Bstatic $(CV_MODULES:%=-lopencv_%) -Wl,-Bdynamic -ltbb -l:liblapack.so.3 -l:libblas.so.3 -lz -ldl
+CV_STATIC = -Wl,-Bstatic $(CV_MODULES:%=-lopencv_%) -llapack -lblas -lgfortran -lquadmath -Wl,-Bdynamic \
+  -ltbb -lz -ldl
 BIN_LDLIBS = $(CV_STATIC) $(shell pkg-config --libs $(filter-out opencv4,$(PKG_LIBS)) 2>/dev/null) -lpthread -lm
 BIN_OBJ = $(patsubst %.c,$(BUILD)/obj/%.o,$(wildcard src/link/*.c))
 # test_alloc replaces the allocator to count every heap call of the calibration path (tests/test_alloc.c)
@@ -74,7 +78,7 @@ TESTS := $(TEST_C:tests/%.c=$(BUILD)/tests/%) $(TEST_CXX:tests/%.cpp=$(BUILD)/te
 
 # Debian 12 packages: build, test and demo needs
 DEB_PKGS := gcc g++ make pkg-config libopencv-dev libeigen3-dev libserialport-dev \
-  libturbojpeg0-dev libpng-dev libtbb-dev zlib1g-dev liblcm-dev liblcm-bin libglib2.0-dev libcmocka-dev systemd iproute2 util-linux jq \
+  libturbojpeg0-dev libpng-dev libtbb-dev zlib1g-dev liblapack-dev libblas-dev libgfortran-12-dev liblcm-dev liblcm-bin libglib2.0-dev libcmocka-dev systemd iproute2 util-linux jq \
   clang libclang-rt-14-dev \
   qemu-system-x86 busybox-static cpio kmod
 

@@ -15,8 +15,8 @@ here=$(cd "$(dirname "$0")" && pwd)
 build=$(cd "${1:?usage: it_binary_libs.sh BUILD}" && pwd)
 dm_netns "$0" "$build"
 DM_NAME=it_binary_libs
-DAEMON_MAX=19
-CLI_MAX=19
+DAEMON_MAX=15
+CLI_MAX=15
 SIM_MAX=5
 FORBIDDEN='libopencv_|libsystemd|libgcrypt|libgdal|libX11|libxcb|libGL|libpoppler|libcurl|libodbc|libOpenEXR|libIlm|libavcodec|libgstreamer'
 
