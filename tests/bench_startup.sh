@@ -78,6 +78,11 @@ libs_md=$(echo "$mapped" | sed 's|.*/||; s|^|`|; s|$|`|' | paste -sd ' ')
 	echo "$table"
 	echo
 	echo "Libraries endocald maps while running: $libs_md"
+	echo
+	echo "For comparison, before issue 9 (main at 28ef108, this machine at load ~1, measured"
+	echo "once with tests/bench_spawn.c): endocal 146 and endocald 150 libraries (Debian's"
+	echo "shared OpenCV with imgcodecs, libsystemd); \`endocal version\` 94 ms wall, 91 ms CPU,"
+	echo "53 MB; \`endocald --version\` 95 ms; \`endocal calibrate --json\` on 270 frames 154 ms."
 } >"$top/docs/bench-startup.md"
 cal=$top/docs/bench-calibration.md
 if [ -f "$cal" ]; then
