@@ -267,6 +267,9 @@ static void test_helpers(void **state)
 	assert_int_equal(seq_gap(5, 9), 3);
 	assert_int_equal(seq_gap(UINT32_MAX, 0), 0);
 	assert_int_equal(seq_gap(UINT32_MAX - 1, 1), 2);
+	assert_int_equal(seq_gap(4, 4), 0);   /* repeated (seen from vivid under load) */
+	assert_int_equal(seq_gap(9, 5), 0);   /* behind */
+	assert_int_equal(seq_gap(0, UINT32_MAX), 0);
 
 	int64_t b = 0;
 	const int64_t seq[] = {100, 200, 400, 800, 1000, 1000};

@@ -142,10 +142,13 @@ static enum buf_verdict buffer_verdict(uint32_t flags, uint32_t bytesused, uint3
 	return BUF_OK;
 }
 
-/* Frames missing between two sequence numbers (wrapping at 2^32). */
+/* Frames missing between two sequence numbers (wrapping at 2^32). A number that does not
+ * advance (repeated, or behind by up to 2^31: vivid repeats one when its thread lags under
+ * load) is no loss: 0, not ~2^32 added to the dropped count. */
 static uint32_t seq_gap(uint32_t last, uint32_t now)
 {
-	return now - last - 1u;
+	uint32_t d = now - last;
+	return d == 0 || d > 0x80000000u ? 0 : d - 1u;
 }
 
 static int64_t backoff_next(int64_t cur, int64_t min_ns, int64_t max_ns)
