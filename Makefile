@@ -177,14 +177,26 @@ DESTDIR ?=
 SYSCONFDIR ?= /etc
 UNITDIR ?= $(PREFIX)/lib/systemd/system
 SYSUSERSDIR ?= $(PREFIX)/lib/sysusers.d
-install: all
+LIBEXECDIR ?= $(PREFIX)/lib/endocal
+# the installed paths written into the units and the route script
+INSTALL_PATHS = -e 's|/usr/local/sbin/endocald|$(PREFIX)/sbin/endocald|' -e 's|/usr/local/share/doc|$(PREFIX)/share/doc|' \
+  -e 's|/usr/local/lib/endocal|$(LIBEXECDIR)|' -e 's|/etc/endocal/endocald.conf|$(SYSCONFDIR)/endocal/endocald.conf|'
+# what install builds first: `all` (deps, then build-all); the package build (debian/rules)
+# has its Build-Depends checked by dpkg-buildpackage and needs the programs only
+INSTALL_PREREQ ?= all
+.PHONY: build-bins
+build-bins: $(BUILD)/gen/.stamp $(LIB) $(BINS)
+
+install: $(INSTALL_PREREQ)
 	install -d $(DESTDIR)$(PREFIX)/bin $(DESTDIR)$(PREFIX)/sbin
 	install -m 0755 $(filter-out $(BUILD)/bin/endocald,$(BINS)) $(DESTDIR)$(PREFIX)/bin/
 	$(if $(wildcard src/daemon/endocald.c),install -m 0755 $(BUILD)/bin/endocald $(DESTDIR)$(PREFIX)/sbin/)
-	install -d $(DESTDIR)$(UNITDIR) $(DESTDIR)$(SYSUSERSDIR) $(DESTDIR)$(SYSCONFDIR)/endocal
-	sed -e 's|/usr/local/sbin/endocald|$(PREFIX)/sbin/endocald|' -e 's|/usr/local/share/doc|$(PREFIX)/share/doc|' \
-	  -e 's|/etc/endocal/endocald.conf|$(SYSCONFDIR)/endocal/endocald.conf|' systemd/endocald.service \
-	  > $(DESTDIR)$(UNITDIR)/endocald.service
+	install -d $(DESTDIR)$(UNITDIR) $(DESTDIR)$(SYSUSERSDIR) $(DESTDIR)$(SYSCONFDIR)/endocal $(DESTDIR)$(LIBEXECDIR)
+	sed $(INSTALL_PATHS) systemd/endocald.service > $(DESTDIR)$(UNITDIR)/endocald.service
+	sed $(INSTALL_PATHS) systemd/endocal-lcm-route.service > $(DESTDIR)$(UNITDIR)/endocal-lcm-route.service
+	sed $(INSTALL_PATHS) systemd/endocal-lcm-route > $(DESTDIR)$(LIBEXECDIR)/endocal-lcm-route
+	chmod 0755 $(DESTDIR)$(LIBEXECDIR)/endocal-lcm-route
+	chmod 0644 $(DESTDIR)$(UNITDIR)/endocald.service $(DESTDIR)$(UNITDIR)/endocal-lcm-route.service
 	install -m 0644 systemd/endocal.sysusers $(DESTDIR)$(SYSUSERSDIR)/endocal.conf
 	install -d $(DESTDIR)$(PREFIX)/share/doc/endocal
 	install -m 0644 docs/operations.md $(DESTDIR)$(PREFIX)/share/doc/endocal/

@@ -13,7 +13,8 @@ command -v systemd-analyze >/dev/null || { echo "systemd-analyze missing (packag
 make -s -C "$top" install BUILD="$build" PREFIX="$tmp/usr" SYSCONFDIR="$tmp/etc" >"$tmp/install.log" 2>&1 ||
 	{ cat "$tmp/install.log" >&2; echo "make install failed" >&2; exit 1; }
 unit=$tmp/usr/lib/systemd/system/endocald.service
-for f in "$unit" "$tmp/usr/sbin/endocald" "$tmp/usr/lib/sysusers.d/endocal.conf" "$tmp/etc/endocal/endocald.conf" \
+route_unit=$tmp/usr/lib/systemd/system/endocal-lcm-route.service
+for f in "$unit" "$route_unit" "$tmp/usr/lib/endocal/endocal-lcm-route" "$tmp/usr/sbin/endocald" "$tmp/usr/lib/sysusers.d/endocal.conf" "$tmp/etc/endocal/endocald.conf" \
 	"$tmp/usr/share/doc/endocal/operations.md"; do
 	[ -e "$f" ] || { echo "not installed: $f" >&2; exit 1; }
 done
@@ -27,7 +28,17 @@ for k in Type=notify WatchdogSec= Restart=on-failure StateDirectory=endocal Stat
 	grep -q "^$k" "$unit" || { echo "unit lacks $k" >&2; exit 1; }
 done
 
-out=$(systemd-analyze verify "$unit" 2>&1) || { echo "$out" >&2; echo "verify failed" >&2; exit 1; }
+grep -q "^ExecStart=$tmp/usr/lib/endocal/endocal-lcm-route $tmp/etc/endocal/endocald.conf\$" "$route_unit" ||
+	{ echo "route unit's ExecStart not rewritten:" >&2; grep ExecStart "$route_unit" >&2; exit 1; }
+grep -q "^endocald=$tmp/usr/sbin/endocald\$" "$tmp/usr/lib/endocal/endocal-lcm-route" ||
+	{ echo "route script's endocald path not rewritten" >&2; exit 1; }
+for k in Wants= After=; do
+	grep "^$k" "$unit" | grep -q endocal-lcm-route.service || { echo "unit's $k lacks endocal-lcm-route.service" >&2; exit 1; }
+done
+# LCM udpm reads /proc/net/route: ProcSubset=pid would hide it
+! grep -q '^ProcSubset=pid' "$unit" || { echo "ProcSubset=pid hides /proc/net/route from LCM" >&2; exit 1; }
+
+out=$(systemd-analyze verify "$unit" "$route_unit" 2>&1) || { echo "$out" >&2; echo "verify failed" >&2; exit 1; }
 if [ -n "$out" ]; then
 	echo "systemd-analyze verify complained:" >&2
 	echo "$out" >&2
