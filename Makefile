@@ -204,6 +204,33 @@ install: $(INSTALL_PREREQ)
 	[ -e $(DESTDIR)$(SYSCONFDIR)/endocal/endocald.conf ] || \
 	  install -m 0644 systemd/endocald.conf $(DESTDIR)$(SYSCONFDIR)/endocal/endocald.conf
 
+# The Debian package: `make deb` -> $(DEB_DIR)/endocal_VERSION_ARCH.deb (and its -dbgsym),
+# built by dpkg-buildpackage with debhelper from what `make install` installs (debian/rules),
+# then checked by lintian (no error allowed). Depends: from the programs' shared libraries
+# (dh_shlibdeps). The unit is enabled and started, the sysusers file applied, by the
+# package's maintainer scripts (dh_installsystemd, dh_installsysusers); /etc/endocal is a
+# conffile. DEB_PKGS_DEB: the packaging tools, installed by `make deps-deb`.
+DEB_PKGS_DEB := debhelper dpkg-dev fakeroot lintian
+DEB_DIR ?= $(BUILD)/deb
+DEB_VERSION = $(shell dpkg-parsechangelog -S Version)
+DEB_ARCH = $(shell dpkg --print-architecture)
+DEB_FILE = $(DEB_DIR)/endocal_$(DEB_VERSION)_$(DEB_ARCH).deb
+.PHONY: deb deps-deb
+deps-deb:
+	@$(MAKE) --no-print-directory deps DEB_PKGS="$(DEB_PKGS) $(DEB_PKGS_DEB)"
+deb: deps-deb
+	@$(MAKE) --no-print-directory build-bins
+	@mkdir -p $(DEB_DIR)
+	@rm -f $(DEB_DIR)/endocal*_$(DEB_VERSION)_*
+	$(Q)ENDOCAL_BUILD=$(BUILD) DEB_OUT=$(abspath $(DEB_DIR)) dpkg-buildpackage -b -us -uc --no-pre-clean \
+	  --buildinfo-option=-u$(abspath $(DEB_DIR)) --buildinfo-file=$(abspath $(DEB_DIR))/endocal_$(DEB_VERSION)_$(DEB_ARCH).buildinfo \
+	  --changes-option=-u$(abspath $(DEB_DIR)) --changes-file=$(abspath $(DEB_DIR))/endocal_$(DEB_VERSION)_$(DEB_ARCH).changes \
+	  >$(DEB_DIR)/build.log 2>&1 || { tail -n 40 $(DEB_DIR)/build.log >&2; echo "deb: dpkg-buildpackage failed (log: $(DEB_DIR)/build.log)" >&2; exit 1; }
+	$(Q)lintian --fail-on error --suppress-tags-from-file debian/lintian-ignore $(DEB_FILE) >$(DEB_DIR)/lintian.log 2>&1 || \
+	  { cat $(DEB_DIR)/lintian.log >&2; echo "deb: lintian found errors" >&2; exit 1; }
+	@echo "deb: $(DEB_FILE) ($$(du -h $(DEB_FILE) | cut -f1)); Depends: $$(dpkg-deb -f $(DEB_FILE) Depends)"
+	@echo "deb: lintian: $$(grep -c '^E:' $(DEB_DIR)/lintian.log) errors, $$(grep -c '^W:' $(DEB_DIR)/lintian.log) warnings (log: $(DEB_DIR)/lintian.log)"
+
 clean:
 	rm -rf $(BUILD)
 
