@@ -46,6 +46,15 @@
  * daemon (pings resume if a later recreation succeeds first). Without a systemd
  * watchdog the daemon keeps trying.
  *
+ * A bus that cannot be made at all (at start-up or on a recreation: lcm_create or the
+ * subscription fails) is not fatal either: the daemon starts, tracks, pairs and sends
+ * READY=1 without it. What is missing is looked up (mroute.h): for udpm, no route to
+ * the group, or a route that LCM's self test cannot use; the journal and the STATUS
+ * line then say so with the command that fixes it ("LCM DOWN: no route to
+ * 239.255.76.67: ip route add 239.255.76.67/32 dev lo src 127.0.0.1"), the bus is
+ * retried with the same back-off, and WATCHDOG=1 is NOT withheld: a restart does not
+ * make a route (bus_os_missing).
+ *
  * Logging never blocks the loop. Unless quiet, daemon_init first puts a pipe of
  * its own (DAEMON_LOG_PIPE_BYTES, O_NONBLOCK on its write end) in place of fd 2, and a
  * log thread (normal scheduling) copies it to the original stderr with blocking
@@ -132,6 +141,8 @@ struct daemon {
 	int bus_watchdog_withheld;
 	int64_t bus_decode_errors_before;      /* of the buses closed by recreations */
 	char bus_error[BUS_TEXT_LEN];          /* why it was last found broken */
+	int bus_os_missing;                    /* 1: it cannot be made (no route, ...): no restart */
+	char bus_remedy[BUS_TEXT_LEN];         /* the short form for the STATUS line */
 	/* tracker */
 	struct ndi_driver drv;
 	char tool_name[CONFIG_MAX_TOOLS][BUS_ID_LEN];

@@ -73,7 +73,9 @@ static void on_tick(struct daemon *d, int64_t now)
 		daemon_log(d, "endocald: ready%s: %s",
 		      d->tracker_state == BUS_DEV_UP && d->camera_state == BUS_DEV_UP ? "" : " (degraded)", d->last_notify);
 	}
-	int bus_dead = d->bus_broken && now - d->bus_broken_since_ns >= d->bus_giveup_ns;
+	/* a bus that cannot be made for want of something from the OS (a route) is not a
+	 * fault a restart repairs: the pings go on and the status says what is missing */
+	int bus_dead = d->bus_broken && !d->bus_os_missing && now - d->bus_broken_since_ns >= d->bus_giveup_ns;
 	if (bus_dead && !d->bus_watchdog_withheld) {
 		d->bus_watchdog_withheld = 1;
 		daemon_log(d, "endocald: LCM bus broken for %.0f s (%s): %s", (double)(now - d->bus_broken_since_ns) * 1e-9,
@@ -239,16 +241,16 @@ static int init(struct daemon *d, const struct config *cfg, char *err, size_t er
 		set_text(err, err_len, "sync settings refused (sync.* keys)");
 		return rc;
 	}
+	/* no bus is not a reason to stop tracking: the daemon says what is missing and
+	 * retries (daemon_bus_unavailable) */
 	rc = bus_open(&d->bus, cfg->lcm_url);
-	if (rc != EC_OK) {
-		set_text(err, err_len, "cannot open LCM at '%s' (for udpm: is there a multicast route?)", cfg->lcm_url);
-		return rc;
+	if (rc == EC_OK) {
+		rc = bus_subscribe(&d->bus, BUS_CH_COMMAND, BUS_T_COMMAND, daemon_on_command, d);
+		if (rc != EC_OK)
+			bus_close(&d->bus);
 	}
-	rc = bus_subscribe(&d->bus, BUS_CH_COMMAND, BUS_T_COMMAND, daemon_on_command, d);
-	if (rc != EC_OK) {
-		set_text(err, err_len, "cannot subscribe to %s", BUS_CH_COMMAND);
-		return rc;
-	}
+	if (rc != EC_OK)
+		daemon_bus_unavailable(d, d->t_start_ns, rc);
 
 	d->signal_fd = signalfd(-1, &set, SFD_NONBLOCK | SFD_CLOEXEC);
 	d->timer_fd = timerfd_create(CLOCK_MONOTONIC, TFD_NONBLOCK | TFD_CLOEXEC);

@@ -141,5 +141,8 @@ void daemon_tool_id(const struct daemon *d, int32_t tool, unsigned h, char *out,
 void daemon_handle_bus(struct daemon *d, short revents, int64_t now);
 /* Recovery path (allocates): closes and reopens the bus, with back-off on failure. */
 void daemon_bus_recreate(struct daemon *d, int64_t now);
+/* The bus could not be made (open or subscribe returned rc): marks it broken with the
+ * reason and its remedy (daemon.h), so that the loop retries with back-off. */
+void daemon_bus_unavailable(struct daemon *d, int64_t now, int rc);
 
 #endif

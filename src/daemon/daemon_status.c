@@ -5,6 +5,7 @@
  */
 #include "daemon_internal.h"
 
+#include "endocal/mroute.h"
 #include "endocal/notify.h"
 #include "endocal/version.h"
 
@@ -23,10 +24,11 @@ static const char *dev_word(int st)
 void daemon_notify_line(struct daemon *d, int ready)
 {
 	char line[BUS_TEXT_LEN];
-	set_text(line, sizeof line, "tracker %s, camera %s, %u pairs collected%s%s%s", dev_word(d->tracker_state),
+	set_text(line, sizeof line, "tracker %s, camera %s, %u pairs collected%s%s%s%s", dev_word(d->tracker_state),
 		 dev_word(d->camera_state), d->collection.n, d->have_result ? ", calibration loaded" : "",
 		 daemon_check_problem(d)[0] ? " but NO LONGER HOLDS" : "",
-		 d->bus_broken ? ", LCM bus BROKEN (recreating)" : "");
+		 !d->bus_broken ? "" : d->bus_os_missing ? ", LCM DOWN: " : ", LCM bus BROKEN (recreating)",
+		 d->bus_broken && d->bus_os_missing ? d->bus_remedy : "");
 	if (ready) {
 		notify_ready(line);
 	} else if (strcmp(line, d->last_notify) != 0) {
@@ -92,12 +94,60 @@ static void bus_fault(struct daemon *d, int64_t now, const char *fmt, ...)
 	va_end(ap);
 	d->count.bus_faults++;
 	d->bus_broken = 1;
+	d->bus_os_missing = 0;
 	d->bus_broken_since_ns = now;
 	d->bus_backoff_ns = BUS_RETRY_MIN_NS;
 	d->bus_retry_ns = now + d->bus_backoff_ns;
 	d->bus_bad_wakeups = 0;
 	daemon_log(d, "endocald: LCM bus broken: %s; not polled, recreated in %.2f s", d->bus_error,
 	      (double)d->bus_backoff_ns * 1e-9);
+	daemon_notify_line(d, 0);
+}
+
+/* What the OS lacks for the bus of lcm.url that failed with rc: bus_error (the journal's
+ * sentence) and bus_remedy (the short form for the STATUS line), each with the command
+ * that fixes it. */
+static void bus_what_is_missing(struct daemon *d, int rc)
+{
+	struct mroute_info mi;
+	char why[BUS_TEXT_LEN];
+	int mr = mroute_check(MROUTE_TABLE, d->cfg.lcm_url, &mi, why, sizeof why);
+	if (mr == EC_ENOTFOUND && mi.group[0]) {
+		set_text(d->bus_remedy, sizeof d->bus_remedy, "no route to %s: ip route add %s/32 dev lo src 127.0.0.1",
+			 mi.group, mi.group);
+		set_text(d->bus_error, sizeof d->bus_error,
+			 "%s: LCM udpm needs one; run 'ip route add %s/32 dev lo src 127.0.0.1' (what "
+			 "endocal-lcm-route.service does at boot)", why, mi.group);
+	} else if (mr == EC_OK && mi.group[0]) {
+		set_text(d->bus_remedy, sizeof d->bus_remedy, "%s routed via %s but LCM fails: ip route replace %s/32 dev lo src 127.0.0.1",
+			 mi.group, mi.iface, mi.group);
+		set_text(d->bus_error, sizeof d->bus_error,
+			 "LCM at '%s' fails (%s) although %s; its looped-back datagrams must come from 127.0.0.1 "
+			 "(the unit's IPAddressAllow=): run 'ip route replace %s/32 dev lo src 127.0.0.1'",
+			 d->cfg.lcm_url, ec_name(rc), why, mi.group);
+	} else if (mr == EC_ESYS && mi.group[0]) {
+		set_text(d->bus_remedy, sizeof d->bus_remedy, "LCM fails and %s", why);
+		set_text(d->bus_error, sizeof d->bus_error,
+			 "LCM at '%s' fails (%s) and %s (LCM reads it too: no ProcSubset=pid in the unit)",
+			 d->cfg.lcm_url, ec_name(rc), why);
+	} else {
+		set_text(d->bus_remedy, sizeof d->bus_remedy, "LCM at '%s' cannot be opened (%s)", d->cfg.lcm_url, ec_name(rc));
+		set_text(d->bus_error, sizeof d->bus_error, "LCM at '%s' cannot be opened (%s; LCM's own message is above)",
+			 d->cfg.lcm_url, ec_name(rc));
+	}
+}
+
+void daemon_bus_unavailable(struct daemon *d, int64_t now, int rc)
+{
+	d->bus_broken = 1;
+	d->bus_os_missing = 1;
+	d->bus_broken_since_ns = now;
+	d->bus_backoff_ns = BUS_RETRY_MIN_NS;
+	d->bus_retry_ns = now + d->bus_backoff_ns;
+	d->bus_bad_wakeups = 0;
+	bus_what_is_missing(d, rc);
+	daemon_log(d, "endocald: LCM bus DOWN: %s; tracking goes on, no LCM messages until it is fixed, retried in %.2f s "
+		   "and then every %.0f s at most", d->bus_error, (double)d->bus_backoff_ns * 1e-9, (double)BUS_RETRY_MAX_NS * 1e-9);
 	daemon_notify_line(d, 0);
 }
 
@@ -120,13 +170,19 @@ void daemon_bus_recreate(struct daemon *d, int64_t now)
 	if (rc != EC_OK) {
 		d->bus_backoff_ns = d->bus_backoff_ns * 2 > BUS_RETRY_MAX_NS ? BUS_RETRY_MAX_NS : d->bus_backoff_ns * 2;
 		d->bus_retry_ns = now + d->bus_backoff_ns;
-		daemon_log(d, "endocald: LCM bus not recreated at '%s' (%s), broken for %.1f s: next try in %.2f s",
+		if (d->bus_os_missing)
+			bus_what_is_missing(d, rc);
+		daemon_log(d, "endocald: LCM bus not recreated at '%s' (%s), broken for %.1f s%s%s: next try in %.2f s",
 		      d->cfg.lcm_url, ec_name(rc), (double)(now - d->bus_broken_since_ns) * 1e-9,
+		      d->bus_os_missing ? ": " : "", d->bus_os_missing ? d->bus_error : "",
 		      (double)d->bus_backoff_ns * 1e-9);
+		if (d->bus_os_missing)
+			daemon_notify_line(d, 0);
 		return;
 	}
 	d->count.bus_recreated++;
 	d->bus_broken = 0;
+	d->bus_os_missing = 0;
 	d->bus_watchdog_withheld = 0;
 	daemon_log(d, "endocald: LCM bus recreated at '%s' after %.1f s broken (%s)", d->cfg.lcm_url,
 	      (double)(now - d->bus_broken_since_ns) * 1e-9, d->bus_error);
