@@ -6,6 +6,8 @@
 #   make bench      benchmarks; prints tables and writes them to docs/
 #   make demo       the whole cart on the emulated tracker and synthetic camera
 #   make deps       installs the Debian 12 packages the build needs (quiet when present)
+#   make deb        the Debian package, build/deb/endocal_VERSION_ARCH.deb (lintian-checked)
+#   make hil        the cart booted: the .deb in a Debian 12 VM under systemd (root)
 #
 # Sources are found by directory, so adding a module needs no edit here:
 #   src/core/*.c src/io/*.c src/daemon/*.c src/shim/*.cpp   -> $(BUILD)/libendocal.a
@@ -230,6 +232,16 @@ deb: deps-deb
 	  { cat $(DEB_DIR)/lintian.log >&2; echo "deb: lintian found errors" >&2; exit 1; }
 	@echo "deb: $(DEB_FILE) ($$(du -h $(DEB_FILE) | cut -f1)); Depends: $$(dpkg-deb -f $(DEB_FILE) Depends)"
 	@echo "deb: lintian: $$(grep -c '^E:' $(DEB_DIR)/lintian.log) errors, $$(grep -c '^W:' $(DEB_DIR)/lintian.log) warnings (log: $(DEB_DIR)/lintian.log)"
+
+# The cart booted (tests/it_cart_vm.sh, README): a Debian 12 VM with the .deb installed.
+# Not in `make test` (its budget); .ci/run runs it. Needs root; skips where no VM can be had.
+DEB_PKGS_HIL := debootstrap qemu-system-x86 e2fsprogs
+.PHONY: hil deps-hil
+deps-hil:
+	@$(MAKE) --no-print-directory deps DEB_PKGS="$(DEB_PKGS) $(DEB_PKGS_DEB) $(DEB_PKGS_HIL)"
+hil: deps-hil
+	@$(MAKE) --no-print-directory build-bins
+	@tests/it_cart_vm.sh $(BUILD)
 
 clean:
 	rm -rf $(BUILD)

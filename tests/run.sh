@@ -46,6 +46,8 @@ if [ $unit_only = 0 ]; then
 	echo "integration tests"
 	for s in "$here"/it_*.sh; do
 		[ -f "$s" ] || continue
+		# the cart VM is `make hil` (README): too long for this run's budget
+		[ "$(basename "$s")" = it_cart_vm.sh ] && continue
 		run_one "$(basename "$s")" bash "$s" "$build"
 	done
 fi
