@@ -85,6 +85,17 @@ void daemon_publish_status(struct daemon *d, int64_t now)
 
 /* ---- a broken bus ---- */
 
+/* The bus is broken from now: not polled, recreated after the first back-off. */
+static void bus_mark_broken(struct daemon *d, int64_t now, int os_missing)
+{
+	d->bus_broken = 1;
+	d->bus_os_missing = os_missing;
+	d->bus_broken_since_ns = now;
+	d->bus_backoff_ns = BUS_RETRY_MIN_NS;
+	d->bus_retry_ns = now + d->bus_backoff_ns;
+	d->bus_bad_wakeups = 0;
+}
+
 static void bus_fault(struct daemon *d, int64_t now, const char *fmt, ...) __attribute__((format(printf, 3, 4)));
 static void bus_fault(struct daemon *d, int64_t now, const char *fmt, ...)
 {
@@ -93,12 +104,7 @@ static void bus_fault(struct daemon *d, int64_t now, const char *fmt, ...)
 	vsnprintf(d->bus_error, sizeof d->bus_error, fmt, ap);
 	va_end(ap);
 	d->count.bus_faults++;
-	d->bus_broken = 1;
-	d->bus_os_missing = 0;
-	d->bus_broken_since_ns = now;
-	d->bus_backoff_ns = BUS_RETRY_MIN_NS;
-	d->bus_retry_ns = now + d->bus_backoff_ns;
-	d->bus_bad_wakeups = 0;
+	bus_mark_broken(d, now, 0);
 	daemon_log(d, "endocald: LCM bus broken: %s; not polled, recreated in %.2f s", d->bus_error,
 	      (double)d->bus_backoff_ns * 1e-9);
 	daemon_notify_line(d, 0);
@@ -139,12 +145,7 @@ static void bus_what_is_missing(struct daemon *d, int rc)
 
 void daemon_bus_unavailable(struct daemon *d, int64_t now, int rc)
 {
-	d->bus_broken = 1;
-	d->bus_os_missing = 1;
-	d->bus_broken_since_ns = now;
-	d->bus_backoff_ns = BUS_RETRY_MIN_NS;
-	d->bus_retry_ns = now + d->bus_backoff_ns;
-	d->bus_bad_wakeups = 0;
+	bus_mark_broken(d, now, 1);
 	bus_what_is_missing(d, rc);
 	daemon_log(d, "endocald: LCM bus DOWN: %s; tracking goes on, no LCM messages until it is fixed, retried in %.2f s "
 		   "and then every %.0f s at most", d->bus_error, (double)d->bus_backoff_ns * 1e-9, (double)BUS_RETRY_MAX_NS * 1e-9);

@@ -75,14 +75,48 @@ save_loop() {
 	done
 }
 
+# the session epoch for the feeder: CLOCK_MONOTONIC of the tracker session's first frame,
+# from the daemon's journal (the frame number it started at) and one frame of its stream
+set_epoch() {
+	f0=$(journalctl -b -u $U -o cat | sed -n 's/.*tracker: session [0-9]* started (frame \([0-9]*\)).*/\1/p' | tail -n1)
+	line=$(runuser -u cartui -- endocal watch --channel tracker --count 1 2>/dev/null | grep '^tracker,' | head -n1)
+	if [ -z "$f0" ] || [ -z "$line" ]; then say "WARN no tracker session to follow (frame '$f0', '$line')"; return 1; fi
+	echo "$line" | awk -F, -v f0="$f0" '{ printf "%.0f\n", $2 * 1e9 - ($3 - f0) * 1e9 / 60 }' >/run/endocal-it.epoch.tmp
+	mv /run/endocal-it.epoch.tmp /run/endocal-it.epoch
+	say "epoch $(cat /run/endocal-it.epoch) (session from frame $f0; $line)" | cut -c1-160
+}
+
 id cartui >/dev/null 2>&1 || useradd -m -s /bin/sh cartui
 say "phase=$phase begins uptime=$(up)"
 case $phase in
 install)
 	dpkg -s endocal >/dev/null 2>&1 && say "FAIL endocal already installed in the base image"
+	# the camera: vivid at every boot, and its feeder before endocald
+	echo vivid >/etc/modules-load.d/endocal-it-vivid.conf
+	echo 'options vivid n_devs=1 node_types=0x101' >/etc/modprobe.d/endocal-it-vivid.conf
+	cat >/etc/systemd/system/endocal-it-feed.service <<-UNIT
+	[Unit]
+	Description=endocal VM test: the endoscope (rendered frames into vivid's loop)
+	After=systemd-modules-load.service
+	Before=endocald.service
+
+	[Service]
+	# the test disk, mounted here too: this runs before endocal-it.service mounts it
+	ExecStartPre=/bin/sh -c 'i=0; while { [ ! -c /dev/video1 ] || [ ! -b /dev/vdb ]; } && [ \$\$i -lt 300 ]; do sleep 0.2; i=\$\$((i + 1)); done; mkdir -p /run/it-feed; mountpoint -q /run/it-feed || mount -o ro /dev/vdb /run/it-feed'
+	ExecStart=/run/it-feed/vivid_feed /dev/video0 /dev/video1 /run/it-feed/frames.raw 640 480 30 /run/endocal-it.epoch
+	ExecStartPost=/bin/sh -c 'i=0; while ! grep -q streaming /run/endocal-it-feed.log && [ \$\$i -lt 300 ]; do sleep 0.2; i=\$\$((i + 1)); done'
+	StandardOutput=file:/run/endocal-it-feed.log
+
+	[Install]
+	WantedBy=multi-user.target
+	UNIT
+	modprobe vivid
+	systemctl daemon-reload
+	systemctl enable --now endocal-it-feed.service 2>&1 | sed 's/^/IT: feed: /'
+	say "feed $(head -n1 /run/endocal-it-feed.log); $(ls -l /dev/video0 | awk '{ print $1, $3, $4 }')"
 	# the operator's configuration first (as a cart's provisioning does), kept by dpkg
 	mkdir -p /etc/endocal
-	cp $T/endocald.conf $T/scope.rom /etc/endocal/
+	cp $T/endocald.conf $T/scope.rom $T/camera.yaml /etc/endocal/
 	t0=$(up)
 	dpkg -i --force-confold $T/endocal.deb >/tmp/dpkg.log 2>&1
 	rc=$?
@@ -93,13 +127,16 @@ install)
 	say "route_unit $(systemctl is-active endocal-lcm-route.service)"
 	report_unit
 	wait_status '.tracker == "up" and .camera == "up"' 60 || say "WARN tracker/camera not up over LCM"
+	set_epoch
+	sleep 2
 	# the calibration, as the cart's UI would make it: another user, over LCM
 	say "cartui $(id cartui)"
 	runuser -u cartui -- endocal collect start >/dev/null || say "FAIL collect start"
 	t0=$(up)
 	wait_status '.pairs_collected >= 200' 240 || say "WARN fewer than 200 pairs in 240 s"
 	runuser -u cartui -- endocal collect stop >/dev/null
-	say "collected $(status_json | jq -c '{pairs_collected, camera_hz, tracker_hz, drops_no_grid, drops_too_fast}') in $(awk -v a="$t0" -v b="$(up)" 'BEGIN { printf "%.0f", b - a }') s"
+	say "collected $(status_json | jq -c '{pairs_collected, camera_hz, tracker_hz, pair_hz, drops_no_grid, drops_too_fast, drops_no_tracker}') in $(awk -v a="$t0" -v b="$(up)" 'BEGIN { printf "%.0f", b - a }') s"
+	say "latency $(runuser -u cartui -- endocal request latency --apply 2>&1 | tr '\n' ' ' | cut -c1-200)"
 	if runuser -u cartui -- endocal request calibrate --json >/tmp/r.json 2>/tmp/r.err; then
 		say "RESULT $(jq -c . /tmp/r.json)"
 	else
@@ -126,6 +163,8 @@ install)
 	;;
 boot | cut)
 	report_unit
+	say "feed $(systemctl is-active endocal-it-feed.service) $(head -n1 /run/endocal-it-feed.log)"
+	set_epoch
 	say "calib_line $(journalctl -b -u $U -o cat | grep -m1 -E '^endocald: (calibration loaded|saved calibration NOT|no saved calibration)' || echo none)"
 	say "file $(file_line)"
 	say "loaded $(runuser -u cartui -- endocal result --json 2>/dev/null | jq -c '{X_marker_from_camera, message}')"
