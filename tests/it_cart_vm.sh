@@ -6,10 +6,14 @@
 # each with several checks (tests/cart_vm/guest.sh runs them in the VM, this script judges
 # what it prints on the console):
 #   1 install  dpkg -i: user created, unit enabled and started by the maintainer scripts,
-#              config kept as the operator's conffile; READY with tracker and camera up; a
-#              calibration through the CLI run as another user (cartui) within 0.5 deg and
-#              1.5 mm of the session's truth; watchdog: SIGSTOP of the daemon, restarted by
-#              systemd within WatchdogSec + RestartSec, the journal says why
+#              config kept as the operator's conffile; READY with tracker and camera up; the
+#              camera is the daemon's own V4L2 source on vivid (loaded at boot, its HDMI
+#              output looped to its capture input), fed by tests/cart_vm/vivid_feed.c with
+#              the session's rendered chessboard frames in step with the tracker session;
+#              a calibration through the CLI run as another user (cartui; latency measured
+#              and applied first) within 0.5 deg and 1.5 mm of the session's truth;
+#              watchdog: SIGSTOP of the daemon, restarted by systemd within WatchdogSec +
+#              RestartSec, the journal says why
 #   2 reboot   (same disk) endocald active and READY at boot, never restarted, as user
 #              endocal under its unit's hardening (NoNewPrivs, seccomp, no capabilities), its
 #              loop thread at SCHED_FIFO tracker.rt_priority, the others not; the saved
@@ -71,19 +75,39 @@ t=$work/t
 mkdir -p "$t"
 cp "$deb" "$t/endocal.deb"
 cp "$top/tests/cart_vm/guest.sh" "$t/guest.sh"
+cp "$top/tests/vision_k640.yml" "$t/camera.yaml"
 printf 'endocal test tool definition (polaris-sim accepts any ROM)\n' >"$t/scope.rom"
-# the cart's configuration: the packaged example with the VM's devices
+# the endoscope: the session's chessboard views, rendered once (cached: minutes on a busy
+# machine) and packed as raw grey for the VM's feeder, which streams them into vivid
+fkey=$( (echo "frames 1 $seed"; cat "$top/tests/vision_k640.yml") | sha256sum | cut -c1-12)
+frames=$CV_CACHE/frames-$fkey.raw
+if [ ! -f "$frames" ]; then
+	cv_log "rendering the session's 1024 camera frames (once)"
+	"$build/bin/endocal" render --session $seed --frames 1024 --rate 30 --intrinsics "$top/tests/vision_k640.yml" \
+		--board 9x6 --square 5 --noise 1 --out-dir "$work/render" >/dev/null || cv_fail "endocal render failed"
+	gcc -std=c11 -O2 -D_GNU_SOURCE -Wall -Wextra -Werror -I"$top/include" -c "$top/tests/cart_vm/frames_pack.c" -o "$work/fp.o"
+	g++ "$work/fp.o" "$build/libendocal.a" $(pkg-config --libs opencv4 libserialport lcm libsystemd) -lpthread -lm -o "$work/frames_pack"
+	mkdir -p "$CV_CACHE"
+	"$work/frames_pack" "$work/render" "$frames.tmp" >/dev/null && mv "$frames.tmp" "$frames" || cv_fail "frames_pack failed"
+	rm -rf "$work/render"
+fi
+cp "$frames" "$t/frames.raw"
+gcc -std=c11 -O2 -D_GNU_SOURCE -Wall -Wextra -Werror -I"$top/include" -static "$top/tests/cart_vm/vivid_feed.c" \
+	"$top/src/io/image_source.c" "$top/src/core/ec.c" "$top/src/core/rigid.c" -lpthread -lm -o "$t/vivid_feed" ||
+	cv_fail "cannot build the feeder"
+# the cart's configuration: the packaged example with the VM's devices (vivid's capture node
+# is /dev/video0 with node_types=0x101; its output node /dev/video1 is the feeder's)
 sed -e 's|^serial\.port *=.*|serial.port = "/dev/ttyS1"|' \
-    -e 's|^camera\.source *=.*|camera.source = synthetic|' \
-    -e 's|^camera\.intrinsics *=.*|camera.intrinsics = ""|' \
+    -e 's|^camera\.source *=.*|camera.source = v4l2|' \
+    -e 's|^camera\.device *=.*|camera.device = "/dev/video0"|' \
+    -e 's|^camera\.width *=.*|camera.width = 640|' \
+    -e 's|^camera\.height *=.*|camera.height = 480|' \
+    -e 's|^camera\.format *=.*|camera.format = YUYV|' \
     -e "s|^tracker\\.rt_priority *=.*|tracker.rt_priority = $rt_prio|" \
-    -e "s|^synth\\.seed *=.*|synth.seed = $seed|" \
-    -e 's|^synth\.session_frames *=.*|synth.session_frames = 1024|' \
-    -e 's|^synth\.fps *=.*|synth.fps = 10|' \
     -e 's|^calib\.n_motions *=.*|calib.n_motions = 300|' "$top/systemd/endocald.conf" >"$t/endocald.conf"
-"$build/bin/endocald" --config "$t/endocald.conf" --set tool="$t/scope.rom" --check >"$work/check.log" 2>&1 ||
-	{ cat "$work/check.log" >&2; cv_fail "the VM's configuration is not valid"; }
-mkfs.ext4 -q -F -L it -d "$t" "$work/test.img" 64M >/dev/null 2>&1 || cv_fail "mkfs.ext4 of the test disk failed"
+"$build/bin/endocald" --config "$t/endocald.conf" --set tool="$t/scope.rom" --set camera.intrinsics="$t/camera.yaml" \
+	--check >"$work/check.log" 2>&1 || { cat "$work/check.log" >&2; cv_fail "the VM's configuration is not valid"; }
+mkfs.ext4 -q -F -L it -d "$t" "$work/test.img" 400M >/dev/null 2>&1 || cv_fail "mkfs.ext4 of the test disk failed"
 
 # ---- one boot ----
 # boot PHASE [CUT]: boots the VM with endocal_it=PHASE, polaris-sim on ttyS1; with CUT=1,
@@ -174,6 +198,7 @@ check_hardening
 res=$(it RESULT)
 [ -n "$res" ] || { grep -e '^IT: FAIL' -e '^IT: WARN' -e '^IT: collected' "$CON" >&2; cv_fail "no calibration result"; }
 read -r rot trans < <(x_error "$res" "$work/truth.json")
+fig "camera: $(it feed); $(it latency)"
 fig "calibration in the VM (CLI as user cartui: $(it cartui | cut -d' ' -f1-2)): $(it collected);" \
 	"$(echo "$res" | jq -r '"\(.pairs) pairs, \(.motions_used) motions, \(.calib_ms | floor) ms"'); error $rot deg, $trans mm"
 awk -v r="$rot" -v t="$trans" 'BEGIN { exit !(r < 0.5 && t < 1.5) }' || cv_fail "calibration off the truth by $rot deg, $trans mm"
