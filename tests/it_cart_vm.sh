@@ -29,7 +29,8 @@
 # image (~1.2 GB, ~3 min to build) is cached in ${ENDOCAL_CART_VM_CACHE:-/var/cache/endocal/cart-vm}
 # and rebuilt only when its package list or recipe changes. Skips (exit 0, "skipped:")
 # only when a VM cannot be had here (not root, a tool or the Debian mirror missing).
-# ENDOCAL_CART_VM_KEEP=1 keeps the work folder (disk, console logs).
+# ENDOCAL_CART_VM_KEEP=1 keeps the work folder (disk, console logs);
+# ENDOCAL_CART_VM_BOOT_TIMEOUT=S the limit for one boot (default 2400 s).
 set -euo pipefail
 build=$(cd "${1:?usage: it_cart_vm.sh BUILD}" && pwd)
 top=$(cd "$(dirname "$0")/.." && pwd)
@@ -110,6 +111,9 @@ sed -e 's|^serial\.port *=.*|serial.port = "/dev/ttyS1"|' \
 mkfs.ext4 -q -F -L it -d "$t" "$work/test.img" 400M >/dev/null 2>&1 || cv_fail "mkfs.ext4 of the test disk failed"
 
 # ---- one boot ----
+# software emulation on a loaded machine is slow (a boot takes ~40 s idle, ~6 min at load
+# 18 on 2 cores): the limit per boot is generous, and the guest's waits are on pairs, not time
+boot_timeout=${ENDOCAL_CART_VM_BOOT_TIMEOUT:-2400}
 # boot PHASE [CUT]: boots the VM with endocal_it=PHASE, polaris-sim on ttyS1; with CUT=1,
 # SIGKILLs qemu at a random moment of the guest's loop of saves. Sets CON (console, plain).
 boot_n=0
@@ -120,7 +124,7 @@ boot() {
 	CON=$work/console-$boot_n.log
 	: >"$raw"
 	t0=$(date +%s.%N)
-	timeout 900 qemu-system-x86_64 -accel tcg -cpu max -m 1024 -smp 2 -display none -nodefaults -no-reboot \
+	timeout "$boot_timeout" qemu-system-x86_64 -accel tcg -cpu max -m 1024 -smp 2 -display none -nodefaults -no-reboot \
 		-kernel "$BASE_KERNEL" -initrd "$BASE_INITRD" \
 		-append "root=/dev/vda rw console=ttyS0 quiet systemd.show_status=0 panic=-1 endocal_it=$phase $extra" \
 		-drive "file=$work/disk.img,format=raw,if=virtio,cache=none" \
@@ -132,7 +136,7 @@ boot() {
 	[ -n "$pts" ] || { cat "$work/qemu-$boot_n.out" >&2; cv_fail "qemu did not name the pty of ttyS1"; }
 	"$build/bin/polaris-sim" --tty "$pts" --session "$work/session.csv" --quiet >"$work/sim-$boot_n.log" 2>&1 &
 	spid=$!
-	deadline=$((SECONDS + 900))
+	deadline=$((SECONDS + boot_timeout))
 	while kill -0 "$qpid" 2>/dev/null; do
 		if [ "$cut" = 1 ] && [ -z "$delay" ] && grep -q 'IT: SAVELOOP start' "$raw"; then
 			# a random moment within the first ~2 saves

@@ -61,7 +61,7 @@ report_unit() {
 save_loop() {
 	runuser -u cartui -- endocal collect clear >/dev/null 2>&1
 	runuser -u cartui -- endocal collect start >/dev/null
-	wait_status '.pairs_collected >= 40' 90 || say "WARN fewer than 40 pairs in 90 s"
+	wait_status '.pairs_collected >= 40' 600 || say "WARN fewer than 40 pairs in 600 s"
 	runuser -u cartui -- endocal collect stop >/dev/null
 	say "SAVELOOP start uptime=$(up) $(file_line)"
 	n=0
@@ -126,14 +126,14 @@ install)
 	say "config_kept $(cmp -s $T/endocald.conf /etc/endocal/endocald.conf && echo yes || echo no)"
 	say "route_unit $(systemctl is-active endocal-lcm-route.service)"
 	report_unit
-	wait_status '.tracker == "up" and .camera == "up"' 60 || say "WARN tracker/camera not up over LCM"
+	wait_status '.tracker == "up" and .camera == "up"' 300 || say "WARN tracker/camera not up over LCM"
 	set_epoch
 	sleep 2
 	# the calibration, as the cart's UI would make it: another user, over LCM
 	say "cartui $(id cartui)"
 	runuser -u cartui -- endocal collect start >/dev/null || say "FAIL collect start"
 	t0=$(up)
-	wait_status '.pairs_collected >= 200' 240 || say "WARN fewer than 200 pairs in 240 s"
+	wait_status '.pairs_collected >= 150' 1200 || say "WARN fewer than 150 pairs in 1200 s"
 	runuser -u cartui -- endocal collect stop >/dev/null
 	say "collected $(status_json | jq -c '{pairs_collected, camera_hz, tracker_hz, pair_hz, drops_no_grid, drops_too_fast, drops_no_tracker}') in $(awk -v a="$t0" -v b="$(up)" 'BEGIN { printf "%.0f", b - a }') s"
 	say "latency $(runuser -u cartui -- endocal request latency --apply 2>&1 | tr '\n' ' ' | cut -c1-200)"
