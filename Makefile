@@ -234,7 +234,7 @@ deb: deps-deb
 	@echo "deb: lintian: $$(grep -c '^E:' $(DEB_DIR)/lintian.log) errors, $$(grep -c '^W:' $(DEB_DIR)/lintian.log) warnings (log: $(DEB_DIR)/lintian.log)"
 
 # The cart booted (tests/it_cart_vm.sh, README): a Debian 12 VM with the .deb installed.
-# Not in `make test` (its budget); .ci/run runs it. Needs root; skips where no VM can be had.
+# Not in `make test` (its budget). Needs root; skips where no VM can be had.
 DEB_PKGS_HIL := debootstrap qemu-system-x86 e2fsprogs
 .PHONY: hil deps-hil
 deps-hil:
