@@ -175,8 +175,9 @@ check_unit_at_boot() {   # the checks of a boot with the package installed
 check_hardening() {
 	local p th
 	p=$(it proc)
-	case $p in *"user=endocal groups=endocal,dialout,video"*"NoNewPrivs=1"*"Seccomp=2"*"CapEff=0000000000000000"*) ;;
-		*) cv_fail "process credentials: $p";; esac
+	for k in "user=endocal groups=endocal,dialout,video" NoNewPrivs=1 Seccomp=2 CapEff=0000000000000000; do
+		case $p in *"$k"*) ;; *) cv_fail "process credentials lack $k: $p";; esac
+	done
 	th=$(sed -n 's/^IT: thread //p' "$CON")
 	echo "$th" | grep -q "main=1 policy=1 rt_priority=$rt_prio\$" || cv_fail "loop thread not at SCHED_FIFO $rt_prio: $th"
 	! echo "$th" | grep "main=0" | grep -qv 'policy=0 ' || cv_fail "a thread other than the loop is real-time: $th"

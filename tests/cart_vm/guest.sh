@@ -18,12 +18,11 @@ say() { echo "IT: $*"; }
 up() { cut -d' ' -f1 /proc/uptime; }
 st() { systemctl show -p "$1" --value $U; }
 status_json() { runuser -u cartui -- endocal status --json --timeout 3 2>/dev/null; }
-wait_status() {   # JQ_EXPR SECONDS
-	i=0
-	while [ $i -lt $(($2 * 2)) ]; do
+wait_status() {   # JQ_EXPR SECONDS (of uptime: each status call may take its 3 s timeout)
+	end=$(awk -v u="$(up)" -v s="$2" 'BEGIN { printf "%d", u + s }')
+	while [ "$(up | cut -d. -f1)" -lt "$end" ]; do
 		status_json | jq -e "$1" >/dev/null 2>&1 && return 0
 		sleep 0.5
-		i=$((i + 1))
 	done
 	return 1
 }
@@ -44,7 +43,7 @@ report_unit() {
 	say "ready_line $(journalctl -b -u $U -o cat | grep -m1 '^endocald: ready' || echo none)"
 	if [ "$pid" != 0 ]; then
 		say "proc user=$(ps -o user= -p "$pid") groups=$(id -nG endocal | tr ' ' ,)" \
-			"$(grep -E '^(NoNewPrivs|Seccomp|CapEff):' /proc/$pid/status | tr -s '\t ' '=' | tr '\n' ' ')"
+			"$(grep -E '^(NoNewPrivs|Seccomp|CapEff):' /proc/$pid/status | sed 's/:[[:space:]]*/=/' | tr '\n' ' ')"
 		# the loop thread is the main thread: field 40 rt_priority, 41 policy (1 = SCHED_FIFO)
 		for t in /proc/$pid/task/*; do
 			s=$(sed 's/.*) //' $t/stat)
