@@ -43,7 +43,11 @@ echo "   tracker back: $(dm_status_json | jq -r .tracker_message)"
 dm_wait ".pairs_collected > $((n_lost + 30))" 20 || fail "collection did not resume: $n_lost -> $(pairs_now) pairs"
 n_after=$(pairs_now)
 "$BIN/endocal" collect stop >/dev/null
-"$BIN/endocal" request calibrate --json >"$WORK/r1.json" || fail "calibration after recovery: $(cat "$WORK/r1.json")"
+# --force: this checks X against the truth, not the acceptance gate. The synthetic camera
+# restarts its session with the emulator's, so the pairs formed around the restart are
+# gross outliers: the refinement trims them, but the G spread the gate judges is taken
+# over every frame and has been seen at 7.3 mm (> 5 mm) with X within the tolerances
+"$BIN/endocal" request calibrate --force --json >"$WORK/r1.json" || fail "calibration after recovery: $(cat "$WORK/r1.json")"
 read -r rot trans < <(dm_x_error "$WORK/r1.json" "$WORK/truth.json")
 echo "   calibrated on $n_after pairs across the restart: $rot deg, $trans mm"
 awk -v r="$rot" -v t="$trans" -v rt=$ROT_TOL_DEG -v tt=$TRANS_TOL_MM 'BEGIN { exit !(r < rt && t < tt) }' ||
@@ -73,10 +77,12 @@ for i in 1 2 3; do
 	fi
 	"$BIN/endocal" collect start >/dev/null
 	sleep 3
+	# --force: 3 s of pairs are below the acceptance gate's 60 frames; what is tested here
+	# is that a save cut by SIGKILL never leaves a torn file
 	for j in 1 2 3; do
-		"$BIN/endocal" request calibrate --timeout 0.05 >/dev/null 2>&1 || true
+		"$BIN/endocal" request calibrate --force --timeout 0.05 >/dev/null 2>&1 || true
 		sleep "0.$((RANDOM % 9))$((RANDOM % 10))"
-		"$BIN/endocal" request calibrate --timeout 0.05 >/dev/null 2>&1 || true
+		"$BIN/endocal" request calibrate --force --timeout 0.05 >/dev/null 2>&1 || true
 	done
 	sleep "0.$((RANDOM % 10))"
 	kill -9 "$DM_PID"

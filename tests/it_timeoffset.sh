@@ -36,7 +36,14 @@ jq -e --slurpfile o "$tmp/o.json" '.quality.G_spread_rot_rms_deg > 1.5 * $o[0].q
 d=$top/tests/data/ethz-prime-sense-1
 H=$d/2017-04-09-18-13-10_vicon_prime_sense.csv
 E=$d/2017-04-09-18-13-10_W_camera_rgb_image_raw.csv
-eth() { "$bin" calibrate --hand "$H" --eye "$E" --format ethz --eye-inverse --select temporal --json "$@"; }
+# the recording's G spread (~12 mm: a hand-held RGB camera about a metre from the target)
+# is beyond the acceptance gate's 5 mm: exit 3, "below limits", with the figures printed;
+# the offset and the spreads are what is judged here
+eth() {
+	"$bin" calibrate --hand "$H" --eye "$E" --format ethz --eye-inverse --select temporal --json "$@"
+	local rc=$?
+	[ $rc = 0 ] || [ $rc = 3 ]
+}
 eth --estimate-offset >"$tmp/eo.json" || fail "ethz --estimate-offset"
 eth --offset-ms 0 >"$tmp/e0.json" || fail "ethz --offset-ms 0"
 jq -c '{time_offset_ms, time_offset_sd_ms, G: .quality.G_spread_trans_rms_mm, Gr: .quality.G_spread_rot_rms_deg}' "$tmp/eo.json"

@@ -161,6 +161,7 @@ struct daemon {
 	struct synth_trajectory traj;
 	double synth_period_s;
 	_Atomic int64_t synth_epoch_ns;
+	_Atomic int synth_stalled;             /* synth.stall_s fault done (once per run) */
 	/* pairing and collection */
 	struct sync sync;
 	int collecting;

@@ -196,8 +196,10 @@ static int synth_pose_at(void *user, int64_t t_mono_ns, struct ec_pose *E)
 	struct daemon *d = user;
 	int64_t epoch = atomic_load(&d->synth_epoch_ns);
 	double t = (double)(t_mono_ns - epoch) * 1e-9;
-	if (d->cfg.synth_stall_s > 0 && t >= d->cfg.synth_stall_at_s && t < d->cfg.synth_stall_at_s + 1.0 / d->cfg.synth_fps) {
-		/* fault injection: the producer thread stops, as a hung camera does */
+	if (d->cfg.synth_stall_s > 0 && t >= d->cfg.synth_stall_at_s && !atomic_exchange(&d->synth_stalled, 1)) {
+		/* fault injection: the producer thread stops, as a hung camera does; once, at
+		 * the first frame due at or after stall_at_s (a loaded producer skips late
+		 * frames, so a window of one frame period could be skipped whole) */
 		struct timespec ts = {(time_t)d->cfg.synth_stall_s,
 				      (long)((d->cfg.synth_stall_s - floor(d->cfg.synth_stall_s)) * 1e9)};
 		nanosleep(&ts, NULL);
