@@ -30,6 +30,10 @@ for m in tsai opencv-park; do   # (OpenCV 4.6 HORAUD flips by 180 deg on some se
 	"$bin" calibrate "$tmp/s.csv" --truth "$tmp/t.json" --method $m --select all --json >"$tmp/$m.json" || fail "--method $m"
 	jq -e '.rot_err_deg < 0.5 and .trans_err_mm < 2' "$tmp/$m.json" >/dev/null || fail "--method $m error too large"
 done
+# --selection is the daemon verb's old spelling of --select: the same run, the same X
+"$bin" calibrate "$tmp/s.csv" --method tsai --selection all --json >"$tmp/alias.json" || fail "--selection"
+[ "$(jq -c '[.select, .X]' "$tmp/alias.json")" = "$(jq -c '[.select, .X]' "$tmp/tsai.json")" ] ||
+	fail "--selection all differs from --select all"
 
 # the real recording, against its stored reference (inverse of calib.left.handeye.txt)
 # 10 frames: computed and printed, but too few for the acceptance gate (exit 3)

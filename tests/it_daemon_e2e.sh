@@ -84,7 +84,7 @@ jq -n -e --slurpfile a "$WORK/again.json" --slurpfile b "$WORK/result.json" \
 # enough pairs that the job (all motions, 1024 cells) outlasts the way to SIGTERM
 dm_wait '.pairs_collected >= 100' 90 || fail "second collection: fewer than 100 pairs in 90 s"
 log_from=$(($(wc -l <"$WORK/endocald.log") + 1))   # this daemon's lines only (the log is shared)
-"$BIN/endocal" request calibrate --selection all --motions 1024 --theta-t 0.001 --timeout 30 --json \
+"$BIN/endocal" request calibrate --select all --motions 1024 --theta-t 0.001 --timeout 30 --json \
 	>"$WORK/abandoned.json" 2>/dev/null &
 cal_pid=$!
 # the status comes at 1 Hz, less often than the job lasts: wait for the log line instead

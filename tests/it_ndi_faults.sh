@@ -87,6 +87,8 @@ m=$(kv "$WORK/sim.stats" missing_tool_frames)
 expect_ge "missing frames sent" "$m" 55
 expect_eq "missing samples counted = sent" "$(kv "$WORK/track.cnt" tools_missing)" "$m"
 expect_eq "missing lines printed = sent" "$(awk -F, '$3 == 1 && $4 == "missing"' "$WORK/track.csv" | wc -l)" "$m"
+expect_eq "missing lines have empty pose and rms columns" \
+	"$(awk -F, '$4 == "missing" && $5$6$7$8$9$10$11$12 != ""' "$WORK/track.csv" | wc -l)" 0
 expect_eq "tool 0 never missing" "$(awk -F, '$3 == 0 && $4 != "valid"' "$WORK/track.csv" | wc -l)" 0
 expect_eq "tool 1 tracked again at the end" "$(tail -n 1 "$WORK/track.csv" | cut -d, -f4)" valid
 

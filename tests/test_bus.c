@@ -625,6 +625,9 @@ static void test_malformed_command_reaches_handler(void **state)
 	assert_int_equal(r.last_status, EC_EPROTO);
 	assert_int_equal(r.last.command.request_id, 0);
 	assert_int_equal(b.decode_errors, 1);
+	/* the reason is in LCM's terms, not the serial protocol's ("framing or CRC") */
+	assert_non_null(strstr(b.decode_error, "wrong type fingerprint"));
+	assert_non_null(strstr(b.decode_error, "at byte 0 of"));
 
 	/* a command whose selection length is hostile, delivered the way LCM does: the
 	 * handler still hears of it, with the request id */
@@ -639,12 +642,23 @@ static void test_malformed_command_reaches_handler(void **state)
 	assert_int_equal(r.last_status, EC_EPROTO);
 	assert_int_equal(r.last.command.request_id, cmd.request_id);
 	assert_int_equal(b.decode_errors, 2);
+	assert_non_null(strstr(b.decode_error, "a string's length field is out of range (at byte 25 of"));
 	/* an empty message */
 	lcm_recv_buf_t empty = {.data = NULL, .data_size = 0};
 	on_raw(&empty, BUS_CH_COMMAND, &b.subs[0]);
 	assert_int_equal(r.calls, 3);
 	assert_int_equal(r.last_status, EC_EPROTO);
 	assert_int_equal(b.decode_errors, 3);
+	assert_string_equal(b.decode_error, "message too short (truncated) (at byte 0 of 0)");
+	/* one byte too many */
+	n = encode(BUS_T_COMMAND, &cmd, buf, sizeof buf);
+	buf[n] = 0;
+	lcm_recv_buf_t longer = {.data = buf, .data_size = (uint32_t)n + 1};
+	on_raw(&longer, BUS_CH_COMMAND, &b.subs[0]);
+	assert_int_equal(r.last_status, EC_EPROTO);
+	char want[112];
+	snprintf(want, sizeof want, "bytes left over after the last field (at byte %d of %d)", n, n + 1);
+	assert_string_equal(b.decode_error, want);
 	bus_close(&b);
 }
 
@@ -657,13 +671,13 @@ static void test_partial_decode_keeps_request_id(void **state)
 	int n = encode(BUS_T_COMMAND, &cmd, buf, sizeof buf);
 	static union bus_any out;
 	/* cut inside apply_latency (the flags after it are gone too) */
-	assert_int_equal(decode_partial(BUS_T_COMMAND, buf, (uint32_t)n - 5, &out), EC_EPROTO);
+	assert_int_equal(decode_partial(BUS_T_COMMAND, buf, (uint32_t)n - 5, &out, NULL, 0), EC_EPROTO);
 	assert_int_equal(out.command.request_id, cmd.request_id);
 	assert_int_equal(out.command.verb, BUS_CMD_CALIBRATE);
 	assert_int_equal(out.command.apply_latency, 0);   /* after the fault: zero */
 	assert_int_equal(out.command.flags, 0);
 	/* cut inside the flags */
-	assert_int_equal(decode_partial(BUS_T_COMMAND, buf, (uint32_t)n - 3, &out), EC_EPROTO);
+	assert_int_equal(decode_partial(BUS_T_COMMAND, buf, (uint32_t)n - 3, &out, NULL, 0), EC_EPROTO);
 	assert_int_equal(out.command.apply_latency, 1);
 	assert_int_equal(out.command.flags, 0);
 }

@@ -23,7 +23,7 @@ static pid_t sim_pid = -1, dm_pid = -1;
 static int ready;
 static struct bus bus;
 static unsigned char answered[N_FUZZ];
-static int answers_total, answers_dup, status_seen;
+static int answers_total, answers_dup, status_seen, answers_malformed, answers_serial_words;
 static struct bus_status last_status;
 static char log_path[300];
 
@@ -34,6 +34,12 @@ static void on_result(void *ctx, int status, const void *msg)
 	if (status != EC_OK)
 		return;
 	answers_total++;
+	/* a bad LCM message is explained in LCM's terms, never the serial protocol's */
+	if (strstr(r->message, "malformed command: not decoded as endocal.command: ")) {
+		answers_malformed++;
+		if (strstr(r->message, "CRC") || strstr(r->message, "framing"))
+			answers_serial_words++;
+	}
 	int64_t k = r->request_id - ID_BASE;
 	if (k >= 0 && k < N_FUZZ) {
 		if (answered[k])
@@ -131,7 +137,7 @@ static void test_fuzz_commands_all_answered(void **state)
 	int expect_id[N_FUZZ];   /* 1: the request id must survive this damage */
 	int malformed = 0;
 	memset(answered, 0, sizeof answered);
-	answers_total = answers_dup = 0;
+	answers_total = answers_dup = answers_malformed = answers_serial_words = 0;
 	for (int k = 0; k < N_FUZZ; k++) {
 		struct bus_command c;
 		memset(&c, 0, sizeof c);
@@ -195,6 +201,9 @@ static void test_fuzz_commands_all_answered(void **state)
 	assert_int_equal(answers_dup, 0);
 	assert_int_equal(missing_ids, 0);
 	assert_int_equal(answers_total, N_FUZZ);
+	print_message("%d answers say why a command was malformed\n", answers_malformed);
+	assert_true(answers_malformed >= malformed);
+	assert_int_equal(answers_serial_words, 0);
 	/* the undecodable ones are counted by the daemon */
 	int seen = status_seen;
 	while (status_seen < seen + 2)

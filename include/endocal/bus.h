@@ -288,6 +288,9 @@ struct bus_sub {
 struct bus {
 	void *lcm;                 /* lcm_t *, opaque outside bus.c */
 	int64_t decode_errors;     /* messages received that failed to decode */
+	char decode_error[112];    /* the last such failure in words, with its byte offset
+	                              ("wrong type fingerprint (another LCM type) (at byte 0
+	                              of 48)"); valid in the handler that got the failure */
 	int64_t received;          /* messages received on subscribed channels */
 	int64_t published;
 	int n_subs;

@@ -22,6 +22,7 @@
 
 #include <lcm/lcm.h>
 #include <stddef.h>
+#include <stdio.h>
 #include <string.h>
 #include <time.h>
 
@@ -360,14 +361,26 @@ struct rd {
 	const uint8_t *p;
 	uint32_t n, off;
 	int err;   /* first fault: EC_EPROTO or EC_ECAPACITY; sticks */
+	const char *why;   /* that fault in words (static text) */
+	uint32_t at;       /* byte offset where it was found */
 };
+
+/* records the first fault only: the later ones follow from it */
+static void fault(struct rd *r, int err, const char *why)
+{
+	if (r->err)
+		return;
+	r->err = err;
+	r->why = why;
+	r->at = r->off;
+}
 
 static const uint8_t *take(struct rd *r, uint32_t len)
 {
 	if (r->err)
 		return NULL;
 	if (len > r->n - r->off) {
-		r->err = EC_EPROTO;
+		fault(r, EC_EPROTO, "message too short (truncated)");
 		return NULL;
 	}
 	const uint8_t *q = r->p + r->off;
@@ -407,20 +420,24 @@ static float rd_f32(struct rd *r)
 /* int32 length including the NUL, then the bytes; the last one must be the NUL */
 static void rd_str(struct rd *r, char *dst, int cap)
 {
+	uint32_t at = r->off;   /* faults below are reported at the length field */
 	int32_t len = rd_i32(r);
 	if (r->err)
 		return;
 	if (len < 1 || (uint32_t)len > r->n - r->off) {
-		r->err = EC_EPROTO;
+		fault(r, EC_EPROTO, "a string's length field is out of range");
+		r->at = at;
 		return;
 	}
 	const uint8_t *q = r->p + r->off;
 	if (q[len - 1] != 0) {
-		r->err = EC_EPROTO;
+		fault(r, EC_EPROTO, "a string does not end with its NUL");
+		r->at = at;
 		return;
 	}
 	if (len > cap) {
-		r->err = EC_ECAPACITY;
+		fault(r, EC_ECAPACITY, "a string is longer than endocal's field holds");
+		r->at = at;
 		return;
 	}
 	memcpy(dst, q, (size_t)len);
@@ -442,8 +459,11 @@ static struct ec_pose rd_pose(struct rd *r)
 
 static void rd_hash(struct rd *r, int64_t want)
 {
-	if (rd_i64(r) != want && !r->err)
-		r->err = EC_EPROTO;
+	uint32_t at = r->off;
+	if (rd_i64(r) != want && !r->err) {
+		fault(r, EC_EPROTO, "wrong type fingerprint (another LCM type)");
+		r->at = at;
+	}
 }
 
 /* a count field of an array: negative is a framing fault, too many a capacity one */
@@ -453,11 +473,11 @@ static int rd_count16(struct rd *r, int max)
 	if (r->err)
 		return 0;
 	if (n < 0) {
-		r->err = EC_EPROTO;
+		fault(r, EC_EPROTO, "an array's count field is negative");
 		return 0;
 	}
 	if (n > max) {
-		r->err = EC_ECAPACITY;
+		fault(r, EC_ECAPACITY, "an array holds more elements than endocal's capacity");
 		return 0;
 	}
 	return n;
@@ -667,10 +687,11 @@ static void dec_progress(struct rd *r, struct bus_progress *m)
 
 /* Decodes into out (zeroed first); on a fault out keeps the fields read before it.
  * A field read after the fault reads as 0 (be() returns 0), so it stays zero. */
-static int decode_partial(enum bus_type type, const void *data, uint32_t size, union bus_any *out)
+static int decode_partial(enum bus_type type, const void *data, uint32_t size, union bus_any *out,
+			  char *why, size_t why_cap)
 {
 	memset(out, 0, sizeof *out);
-	struct rd r = {data, size, 0, 0};
+	struct rd r = {data, size, 0, 0, NULL, 0};
 	switch (type) {
 	case BUS_T_TRACKER: dec_tracker(&r, &out->tracker); break;
 	case BUS_T_CAMERA: dec_camera(&r, &out->camera); break;
@@ -683,8 +704,12 @@ static int decode_partial(enum bus_type type, const void *data, uint32_t size, u
 	case BUS_T_PROGRESS: dec_progress(&r, &out->progress); break;
 	default: return EC_EARG;
 	}
-	if (!r.err && r.off != r.n)
-		r.err = EC_EPROTO;   /* trailing bytes: not the message we think it is */
+	if (!r.err && r.off != r.n) {
+		r.at = r.off;   /* trailing bytes: not the message we think it is */
+		fault(&r, EC_EPROTO, "bytes left over after the last field");
+	}
+	if (r.err && why)
+		snprintf(why, why_cap, "%s (at byte %u of %u)", r.why, (unsigned)r.at, (unsigned)size);
 	return r.err;
 }
 
@@ -709,7 +734,7 @@ int bus_decode(enum bus_type type, const void *data, uint32_t size, void *out)
 	if ((!data && size) || !out || !type_size(type))
 		return EC_EARG;
 	union bus_any tmp;
-	int rc = decode_partial(type, data ? data : "", size, &tmp);
+	int rc = decode_partial(type, data ? data : "", size, &tmp, NULL, 0);
 	if (rc == EC_OK)
 		memcpy(out, &tmp, type_size(type));
 	return rc;
@@ -724,7 +749,8 @@ static void on_raw(const lcm_recv_buf_t *rbuf, const char *channel, void *user)
 	struct bus *b = s->bus;
 	b->received++;
 	union bus_any *m = &b->rx;
-	int rc = decode_partial(s->type, rbuf->data ? rbuf->data : "", rbuf->data ? rbuf->data_size : 0, m);
+	int rc = decode_partial(s->type, rbuf->data ? rbuf->data : "", rbuf->data ? rbuf->data_size : 0, m,
+				b->decode_error, sizeof b->decode_error);
 	if (rc != EC_OK)
 		b->decode_errors++;
 	s->fn(s->ctx, rc, m);

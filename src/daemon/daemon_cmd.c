@@ -249,8 +249,8 @@ void daemon_on_command(void *ctx, int status, const void *msg)
 	struct daemon *d = ctx;
 	const struct bus_command *c = msg;
 	if (status != EC_OK) {
-		answer(d, c->request_id, c->verb, EC_EPROTO, "malformed command (%s): not decoded as endocal.command",
-		       ec_strerror(status));
+		answer(d, c->request_id, c->verb, EC_EPROTO, "malformed command: not decoded as endocal.command: %s",
+		       d->bus.decode_error);
 		return;
 	}
 	daemon_log(d, "endocald: command %lld: %s", (long long)c->request_id, verb_name(c->verb));

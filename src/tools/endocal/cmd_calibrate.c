@@ -6,7 +6,7 @@
  *   endocal calibrate --hand H.csv --eye E.csv [--format endocal|ethz] [--eye-inverse]
  *                     [--offset-ms D | --estimate-offset] [--max-gap-ms G] [options]
  *       two raw, unsynchronized pose streams (calibrate_streams.c)
- *   endocal calibrate [--selection S --motions N --theta-t DEG --json ...]
+ *   endocal calibrate [--select S --motions N --theta-t DEG --json ...]
  *       without a session: asks the running daemon over LCM (as endocal request calibrate)
  *
  * Reads the pose pairs, runs the pipeline of calib.h and prints X with the motions
@@ -48,14 +48,14 @@ static void usage(FILE *f)
 		"       endocal calibrate --viking DIR --frames N [options]\n"
 		"       endocal calibrate --hand H.csv --eye E.csv [--format endocal|ethz] [--eye-inverse]\n"
 		"                         [--offset-ms D | --estimate-offset] [--max-gap-ms G] [options]\n"
-		"       endocal calibrate [--selection vq|temporal|all] [--motions N] [--theta-t DEG] [--json]\n"
+		"       endocal calibrate [--select vq|temporal|all] [--motions N] [--theta-t DEG] [--json]\n"
 		"           (no session: the running daemon calibrates its collection, over LCM)\n"
 		"  SESSION.csv has the header " SESSION_CSV_HEADER "\n"
 		"  (t in s, mm, quaternions w,x,y,z; H = T_tracker_from_marker, E = T_camera_from_grid)\n"
 		"options:\n"
 		"  --method M            cga (default) | tsai | opencv-tsai | opencv-park | opencv-horaud |\n"
 		"                        opencv-andreff | opencv-daniilidis\n"
-		"  --select S            vq (default) | temporal | exhaustive | all\n"
+		"  --select S            vq (default) | temporal | exhaustive | all (--selection: the same)\n"
 		"  --codebook N          VQ codebook size N_rs (default %d; fewer motions: fewer cells)\n"
 		"  --angle-threshold DEG angle pre-selection theta_t (default %.0f)\n"
 		"  --seed N              VQ split perturbation and sample seed (default 1)\n"
@@ -356,6 +356,7 @@ static int cmd_calibrate(int argc, char **argv)
 	       O_MAXGAP, O_ACC_ROT, O_ACC_TRANS, O_ACC_G, O_VQSAMPLE };
 	static const struct option longopts[] = {
 		{"method", required_argument, 0, O_METHOD},      {"select", required_argument, 0, O_SELECT},
+		{"selection", required_argument, 0, O_SELECT},   /* the old spelling of the daemon's verb */
 		{"codebook", required_argument, 0, O_CODEBOOK},  {"angle-threshold", required_argument, 0, O_ANGLE},
 		{"seed", required_argument, 0, O_SEED},          {"exhaustive-fraction", required_argument, 0, O_EXH},
 		{"no-gate", no_argument, 0, O_NOGATE},           {"no-refine", no_argument, 0, O_NOREFINE},

@@ -1,12 +1,13 @@
 /*
  * endocal request VERB — the daemon's calibration commands over LCM (the offline
  * `endocal calibrate FILE` is another command):
- *   request calibrate [--selection vq|temporal|all] [--motions N] [--theta-t DEG]
+ *   request calibrate [--select vq|temporal|all] [--motions N] [--theta-t DEG]
  *           [--estimate-offset] [--force]
  *           run the calibration on the collected pairs; waits for it (default 120 s);
  *           --estimate-offset: from the raw logs, the time offset estimated with X;
  *           a result below the acceptance limits is refused (EC_EQUALITY, exit 3) and
  *           not saved, unless --force: then it is saved and marked as forced
+ *           (--select as in the offline endocal calibrate; --selection is an alias)
  *   request result    the current calibration (loaded at start-up or computed)
  *   request cancel    discard the running calibration or latency estimation
  *   request latency [--apply]
@@ -30,9 +31,10 @@
 
 static void usage(FILE *f)
 {
-	fprintf(f, "usage: endocal request calibrate [--selection vq|temporal|all] [--motions N] [--theta-t DEG]\n"
+	fprintf(f, "usage: endocal request calibrate [--select vq|temporal|all] [--motions N] [--theta-t DEG]\n"
 		   "                                 [--estimate-offset] [--force]\n"
 		   "           --force: save even below the acceptance limits (recorded as forced)\n"
+		   "           (--selection: the same as --select)\n"
 		   "       endocal request result|cancel\n"
 		   "       endocal request latency [--apply]\n"
 		   "       endocal request recheck\n"
@@ -53,10 +55,10 @@ int endocal_request_main(int argc, char **argv, const char *cmd, int verb)
 	for (int i = 1; i < argc; i++) {
 		const char *a = argv[i];
 		char *e = NULL;
-		if (verb == BUS_CMD_CALIBRATE && !strcmp(a, "--selection") && i + 1 < argc) {
+		if (verb == BUS_CMD_CALIBRATE && (!strcmp(a, "--select") || !strcmp(a, "--selection")) && i + 1 < argc) {
 			const char *v = argv[++i];
 			if (strcmp(v, "vq") && strcmp(v, "temporal") && strcmp(v, "all")) {
-				fprintf(stderr, "endocal %s: --selection '%s': vq, temporal or all\n", cmd, v);
+				fprintf(stderr, "endocal %s: %s '%s': vq, temporal or all\n", cmd, a, v);
 				return 2;
 			}
 			bus_strcpy(m.selection, BUS_ID_LEN, v);

@@ -6,7 +6,9 @@
  * driver's frame-number map (s), tool the index of its --rom, then the wired (active)
  * tools the device describes itself, in handle order (-1: not ours), status
  * valid|missing|disabled, the pose T_tracker_from_tool (quaternion w first, mm) and the
- * marker fit rms (mm). State changes and faults go to stderr; the driver's counters go
+ * marker fit rms (mm). A tool that is not valid (missing, which is also how the tracker
+ * reports one out of its volume, or disabled) has these eight columns empty: there is no
+ * pose, and a placeholder number could be taken for one. State changes and faults go to stderr; the driver's counters go
  * to stderr at the end (and to --counters FILE as key=value). This is the first thing
  * to run when wiring a cart (docs/tracker.md).
  */
@@ -217,9 +219,13 @@ static int cmd_track(int argc, char **argv)
 			for (uint32_t i = 0; i < f.n_tools; i++) {
 				const struct ndi_tool_sample *s = &f.tool[i];
 				const struct ec_pose *T = &s->T_tracker_from_tool;
-				printf("%u,%.6f,%d,%s,%.9g,%.9g,%.9g,%.9g,%.9g,%.9g,%.9g,%.9g", f.frame,
-				       (double)f.t_frame_ns / 1e9, s->tool, status_word(s->status), T->q.w, T->q.x, T->q.y,
-				       T->q.z, T->t.x, T->t.y, T->t.z, s->rms_mm);
+				printf("%u,%.6f,%d,%s", f.frame, (double)f.t_frame_ns / 1e9, s->tool, status_word(s->status));
+				/* the driver's identity placeholder is not a pose: no number is printed for it */
+				if (s->status == NDI_HANDLE_VALID)
+					printf(",%.9g,%.9g,%.9g,%.9g,%.9g,%.9g,%.9g,%.9g", T->q.w, T->q.x, T->q.y, T->q.z,
+					       T->t.x, T->t.y, T->t.z, s->rms_mm);
+				else
+					fputs(",,,,,,,,", stdout);
 				if (timing)
 					printf(",%.9f,%lld", (double)f.t_arrival_ns / 1e9, (long long)t_pop);
 				putchar('\n');
