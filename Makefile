@@ -97,6 +97,21 @@ all: deps
 .PHONY: build-all
 build-all: $(BUILD)/gen/.stamp $(LIB) $(BINS) $(TESTS)
 
+# The integrator's kit (docs/integration.md): the lcm-gen C of src/lcmtypes as a static
+# library of its own (a client links it, not libendocal), and the Python package
+# endocal_lcm, generated at build time (lcm-gen -p); the .lcm files are installed as they are.
+LCM_KIT := $(BUILD)/libendocal-lcm.a $(BUILD)/py/endocal_lcm/__init__.py
+build-all: $(LCM_KIT)
+$(BUILD)/libendocal-lcm.a: $(LIB)
+	@rm -f $@
+	$(Q)ar rcs $@ $$(for f in $(BUILD)/gen/*.c; do echo $(BUILD)/obj/gen/$$(basename $$f .c).o; done)
+# the types land in endocal_lcm.endocal (--package-prefix); our __init__ re-exports them
+# and names the channels
+$(BUILD)/py/endocal_lcm/__init__.py: $(LCM_DEFS) src/lcmtypes/python/__init__.py
+	@rm -rf $(BUILD)/py && mkdir -p $(BUILD)/py
+	$(Q)lcm-gen -p --ppath $(BUILD)/py --package-prefix endocal_lcm $(LCM_DEFS) >/dev/null
+	$(Q)cp src/lcmtypes/python/__init__.py $@
+
 # Installs what is missing, non-interactively; silent when all is there.
 deps:
 	@missing=""; for p in $(DEB_PKGS); do \
@@ -242,6 +257,28 @@ deps-hil:
 hil: deps-hil
 	@$(MAKE) --no-print-directory build-bins
 	@tests/it_cart_vm.sh $(BUILD)
+# the kit; installed by `make install` too. endocal-lcm.pc is written with the final
+# paths (not DESTDIR's): build a client against a staging tree with
+# PKG_CONFIG_SYSROOT_DIR=DESTDIR PKG_CONFIG_PATH=DESTDIR$(LIBDIR)/pkgconfig
+LIBDIR ?= $(PREFIX)/lib
+INCLUDEDIR ?= $(PREFIX)/include
+PYTHONDIR ?= $(PREFIX)/lib/python3/dist-packages
+.PHONY: install-lcm
+install: install-lcm
+install-lcm: $(INSTALL_PREREQ)
+	install -d $(DESTDIR)$(PREFIX)/share/endocal/lcmtypes $(DESTDIR)$(INCLUDEDIR)/endocal-lcm/endocal \
+	  $(DESTDIR)$(LIBDIR)/pkgconfig $(DESTDIR)$(PYTHONDIR)/endocal_lcm/endocal \
+	  $(DESTDIR)$(PREFIX)/share/doc/endocal/examples
+	install -m 0644 $(LCM_DEFS) $(DESTDIR)$(PREFIX)/share/endocal/lcmtypes/
+	install -m 0644 $(BUILD)/gen/endocal/*.h $(DESTDIR)$(INCLUDEDIR)/endocal-lcm/endocal/
+	install -m 0644 $(BUILD)/libendocal-lcm.a $(DESTDIR)$(LIBDIR)/
+	sed -e 's|@PREFIX@|$(PREFIX)|' -e 's|@LIBDIR@|$(LIBDIR)|' -e 's|@INCLUDEDIR@|$(INCLUDEDIR)|' \
+	  -e 's|@VERSION@|'"$$(sed -n 's/^#define ENDOCAL_VERSION "\(.*\)"/\1/p' include/endocal/version.h)"'|' \
+	  src/lcmtypes/endocal-lcm.pc.in >$(DESTDIR)$(LIBDIR)/pkgconfig/endocal-lcm.pc
+	install -m 0644 $(BUILD)/py/endocal_lcm/*.py $(DESTDIR)$(PYTHONDIR)/endocal_lcm/
+	install -m 0644 $(BUILD)/py/endocal_lcm/endocal/*.py $(DESTDIR)$(PYTHONDIR)/endocal_lcm/endocal/
+	install -m 0644 docs/integration.md $(DESTDIR)$(PREFIX)/share/doc/endocal/
+	install -m 0644 examples/lcm_client.c examples/lcm_client.py $(DESTDIR)$(PREFIX)/share/doc/endocal/examples/
 
 clean:
 	rm -rf $(BUILD)

@@ -25,6 +25,7 @@
 #ifndef ENDOCAL_BUS_H
 #define ENDOCAL_BUS_H
 
+#include <stddef.h>
 #include <stdint.h>
 
 #include "endocal/rigid.h"
@@ -349,6 +350,9 @@ int bus_publish_raw(struct bus *b, const char *channel, const void *data, uint32
  * bus_handler; *out is untouched on failure. Exposed for tests and for tools that
  * read LCM log files. Allocation-free. */
 int bus_decode(enum bus_type type, const void *data, uint32_t size, void *out);
+/* The same, and on a decoding failure the reason in words with its byte offset into
+ * why[0..cap) (as struct bus.decode_error); why may be NULL. */
+int bus_decode_why(enum bus_type type, const void *data, uint32_t size, void *out, char *why, size_t cap);
 
 /* Encode m (a struct of the given type) into buf; returns the encoded size (> 0), or
  * EC_EARG / EC_ECAPACITY as for the publish functions. */

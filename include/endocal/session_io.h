@@ -132,4 +132,27 @@ int session_truth_read(const char *path, struct ec_pose *X_marker_from_camera, s
  * holds T_camera_from_scopemarker: the reference X is its inverse). Same codes. */
 int session_read_mat4_txt(const char *path, struct ec_pose *out, struct session_error *err);
 
+/* The pairs of the daemon's collection from an LCM event log (as `lcm-logger` writes
+ * it), read through liblcm's event-log API: every event on `channel` (NULL:
+ * "ENDOCAL_PAIR") is decoded as endocal.pose_pair (bus_decode); the pairs with a
+ * collection index (collected >= 0) are the collection, in index order, with
+ * t_ns = t_mono_ns - latency_ns and H, E bit for bit as published, so the daemon's
+ * calibration is re-run exactly. A pair with index 0 after others starts a new
+ * collection (the daemon's was cleared): the last one in the log is returned. Not
+ * recorded: a collection re-paired after `request latency --apply` (the daemon does not
+ * republish it). Other channels are skipped; *stats (may be NULL) counts them.
+ * Returns EC_OK; EC_ENOTFOUND (no collected pair on the channel: err->msg says how many
+ * events and pairs were seen); EC_EPARSE (a message that does not decode: err->line is
+ * the event number, err->msg the decoder's reason; or a collection index out of order,
+ * i.e. a pair the log is missing); EC_ECAPACITY (more than EC_MAX_FRAMES); EC_ESYS (cannot
+ * open: errno kept); EC_EARG. *out untouched on failure. */
+struct session_lcmlog_stats {
+	uint64_t events;        /* events in the log */
+	uint64_t on_channel;    /* of those, on the channel */
+	uint64_t not_collected; /* pairs on the channel without a collection index */
+	uint64_t collections;   /* collections seen (index 0 starts one) */
+};
+int session_lcmlog_read(const char *path, const char *channel, struct ec_session *out,
+			struct session_lcmlog_stats *stats, struct session_error *err);
+
 #endif

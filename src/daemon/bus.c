@@ -731,10 +731,15 @@ static size_t type_size(enum bus_type type)
 
 int bus_decode(enum bus_type type, const void *data, uint32_t size, void *out)
 {
+	return bus_decode_why(type, data, size, out, NULL, 0);
+}
+
+int bus_decode_why(enum bus_type type, const void *data, uint32_t size, void *out, char *why, size_t cap)
+{
 	if ((!data && size) || !out || !type_size(type))
 		return EC_EARG;
 	union bus_any tmp;
-	int rc = decode_partial(type, data ? data : "", size, &tmp, NULL, 0);
+	int rc = decode_partial(type, data ? data : "", size, &tmp, why, cap);
 	if (rc == EC_OK)
 		memcpy(out, &tmp, type_size(type));
 	return rc;

@@ -22,6 +22,7 @@
 #include "endocal/ec.h"
 #include "endocal/json.h"
 #include "endocal/rigid.h"
+#include "session_internal.h"
 
 #define N_COLS 15
 #define MAX_FILE_BYTES (64u << 20)   /* no valid session comes near this */
@@ -42,9 +43,7 @@ static void copy_str(char *dst, size_t cap, const char *src)
 	dst[n] = 0;
 }
 
-static int fail(struct session_error *err, int code, uint32_t line, const char *field, const char *fmt, ...)
-	__attribute__((format(printf, 5, 6)));
-static int fail(struct session_error *err, int code, uint32_t line, const char *field, const char *fmt, ...)
+int session_fail(struct session_error *err, int code, uint32_t line, const char *field, const char *fmt, ...)
 {
 	if (err) {
 		err->line = line;
@@ -57,7 +56,7 @@ static int fail(struct session_error *err, int code, uint32_t line, const char *
 	return code;
 }
 
-static void err_begin(struct session_error *err, const char *file)
+void session_err_begin(struct session_error *err, const char *file)
 {
 	if (!err)
 		return;
@@ -202,19 +201,19 @@ static int parse_header(const char *s, size_t len, uint32_t line, struct session
 		char tok[48];
 		show(tok, sizeof tok, s + a, e - a);
 		if (e - a != strlen(col_name[c]) || memcmp(s + a, col_name[c], e - a))
-			return fail(err, EC_EPARSE, line, col_name[c],
+			return session_fail(err, EC_EPARSE, line, col_name[c],
 				    "wrong header: column %d is '%s', expected '%s' (header must be " SESSION_CSV_HEADER ")",
 				    c + 1, tok, col_name[c]);
 		if (c < N_COLS - 1) {
 			if (pos >= len)
-				return fail(err, EC_EPARSE, line, col_name[c + 1],
+				return session_fail(err, EC_EPARSE, line, col_name[c + 1],
 					    "wrong header: column '%s' is missing (header must be " SESSION_CSV_HEADER ")",
 					    col_name[c + 1]);
 			pos++;
 		}
 	}
 	if (pos < len)
-		return fail(err, EC_EPARSE, line, "", "wrong header: extra text after 'eqz' (header must be " SESSION_CSV_HEADER ")");
+		return session_fail(err, EC_EPARSE, line, "", "wrong header: extra text after 'eqz' (header must be " SESSION_CSV_HEADER ")");
 	return EC_OK;
 }
 
@@ -235,27 +234,27 @@ static int parse_row(const char *s, size_t len, uint32_t line, double prev_t, in
 		while (e > a && is_blank(s[e - 1]))
 			e--;
 		if (parse_number(s + a, e - a, &v[c], msg, sizeof msg))
-			return fail(err, EC_EPARSE, line, col_name[c], "%s", msg);
+			return session_fail(err, EC_EPARSE, line, col_name[c], "%s", msg);
 		if (pos >= len)
 			break;
 		pos++;   /* past the comma */
 		if (c == N_COLS - 1)
-			return fail(err, EC_EPARSE, line, "", "extra field after 'eqz' (a row has %d fields)", N_COLS);
+			return session_fail(err, EC_EPARSE, line, "", "extra field after 'eqz' (a row has %d fields)", N_COLS);
 	}
 	if (c < N_COLS - 1)
-		return fail(err, EC_EPARSE, line, col_name[c + 1], "missing field (row has %d of %d fields)", c + 1,
+		return session_fail(err, EC_EPARSE, line, col_name[c + 1], "missing field (row has %d of %d fields)", c + 1,
 			    N_COLS);
 	if (fabs(v[0]) >= SESSION_MAX_T_S)
-		return fail(err, EC_EPARSE, line, "t", "time %.17g s is out of range (|t| < %g s)", v[0], SESSION_MAX_T_S);
+		return session_fail(err, EC_EPARSE, line, "t", "time %.17g s is out of range (|t| < %g s)", v[0], SESSION_MAX_T_S);
 	if (have_prev && v[0] < prev_t)
-		return fail(err, EC_EPARSE, line, "t", "time goes backwards: %.17g s after %.17g s", v[0], prev_t);
+		return session_fail(err, EC_EPARSE, line, "t", "time goes backwards: %.17g s after %.17g s", v[0], prev_t);
 	struct ec_pair p;
 	double norm;
 	if (read_quat(&v[4], &p.H.q, &norm))
-		return fail(err, EC_EPARSE, line, "hqw", "quaternion hqw..hqz has norm %.9g, not 1 within %g", norm,
+		return session_fail(err, EC_EPARSE, line, "hqw", "quaternion hqw..hqz has norm %.9g, not 1 within %g", norm,
 			    SESSION_QUAT_NORM_TOL);
 	if (read_quat(&v[11], &p.E.q, &norm))
-		return fail(err, EC_EPARSE, line, "eqw", "quaternion eqw..eqz has norm %.9g, not 1 within %g", norm,
+		return session_fail(err, EC_EPARSE, line, "eqw", "quaternion eqw..eqz has norm %.9g, not 1 within %g", norm,
 			    SESSION_QUAT_NORM_TOL);
 	p.t_ns = llround(v[0] * 1e9);
 	p.H.t = ec_v3(v[1], v[2], v[3]);
@@ -268,12 +267,12 @@ static int parse_row(const char *s, size_t len, uint32_t line, double prev_t, in
 int session_csv_parse(const char *text, size_t len, const char *name, struct ec_session *out,
 		      struct session_error *err)
 {
-	err_begin(err, name);
+	session_err_begin(err, name);
 	if (!text || !out || !err)
-		return fail(err, EC_EARG, 0, "", "invalid argument (NULL text, session or error)");
+		return session_fail(err, EC_EARG, 0, "", "invalid argument (NULL text, session or error)");
 	struct ec_session *tmp = malloc(sizeof *tmp);
 	if (!tmp)
-		return fail(err, EC_ESYS, 0, "", "out of memory for the scratch session");
+		return session_fail(err, EC_ESYS, 0, "", "out of memory for the scratch session");
 	tmp->n = 0;
 	int rc = EC_OK;
 	uint32_t line = 0, first_blank = 0;
@@ -289,7 +288,7 @@ int session_csv_parse(const char *text, size_t len, const char *name, struct ec_
 			pos++;   /* past the LF */
 		line++;
 		if (e - a + 1 > SESSION_MAX_LINE) {
-			rc = fail(err, EC_EPARSE, line, "", "line longer than %d bytes", SESSION_MAX_LINE);
+			rc = session_fail(err, EC_EPARSE, line, "", "line longer than %d bytes", SESSION_MAX_LINE);
 			break;
 		}
 		if (e > a && text[e - 1] == '\r')
@@ -307,7 +306,7 @@ int session_csv_parse(const char *text, size_t len, const char *name, struct ec_
 			continue;
 		}
 		if (first_blank) {
-			rc = fail(err, EC_EPARSE, first_blank, "",
+			rc = session_fail(err, EC_EPARSE, first_blank, "",
 				  first_blank == 1 ? "blank first line (the header must be on line 1)"
 						   : "blank line inside the data (only trailing blank lines are allowed)");
 			break;
@@ -318,7 +317,7 @@ int session_csv_parse(const char *text, size_t len, const char *name, struct ec_
 			continue;
 		}
 		if (tmp->n >= EC_MAX_FRAMES) {
-			rc = fail(err, EC_ECAPACITY, line, "", "more than %d data rows (the compiled-in capacity)",
+			rc = session_fail(err, EC_ECAPACITY, line, "", "more than %d data rows (the compiled-in capacity)",
 				  EC_MAX_FRAMES);
 			break;
 		}
@@ -327,13 +326,13 @@ int session_csv_parse(const char *text, size_t len, const char *name, struct ec_
 			tmp->n++;
 	}
 	if (rc == EC_OK && !header)
-		rc = fail(err, EC_EPARSE, line ? 1 : 0, "", "empty file: no header line");
+		rc = session_fail(err, EC_EPARSE, line ? 1 : 0, "", "empty file: no header line");
 	else if (rc == EC_OK && tmp->n == 0)
-		rc = fail(err, EC_EPARSE, 0, "", "no data rows after the header");
+		rc = session_fail(err, EC_EPARSE, 0, "", "no data rows after the header");
 	if (rc == EC_OK) {
 		out->n = tmp->n;
 		memcpy(out->pair, tmp->pair, tmp->n * sizeof tmp->pair[0]);
-		err_begin(err, name);
+		session_err_begin(err, name);
 	}
 	free(tmp);
 	return rc;
@@ -344,21 +343,21 @@ static int slurp(const char *path, char **buf, size_t *len, struct session_error
 {
 	FILE *f = fopen(path, "rb");
 	if (!f)
-		return fail(err, errno == ENOENT ? EC_ENOTFOUND : EC_ESYS, 0, "", "cannot open: %s", strerror(errno));
+		return session_fail(err, errno == ENOENT ? EC_ENOTFOUND : EC_ESYS, 0, "", "cannot open: %s", strerror(errno));
 	size_t cap = 1 << 16, n = 0;
 	char *b = malloc(cap);
 	int rc = EC_OK;
 	if (!b)
-		rc = fail(err, EC_ESYS, 0, "", "out of memory");
+		rc = session_fail(err, EC_ESYS, 0, "", "out of memory");
 	while (rc == EC_OK) {
 		if (n + 1 >= cap) {
 			if (cap >= MAX_FILE_BYTES) {
-				rc = fail(err, EC_ECAPACITY, 0, "", "file larger than %u MiB", MAX_FILE_BYTES >> 20);
+				rc = session_fail(err, EC_ECAPACITY, 0, "", "file larger than %u MiB", MAX_FILE_BYTES >> 20);
 				break;
 			}
 			char *nb = realloc(b, cap * 2);
 			if (!nb) {
-				rc = fail(err, EC_ESYS, 0, "", "out of memory");
+				rc = session_fail(err, EC_ESYS, 0, "", "out of memory");
 				break;
 			}
 			b = nb;
@@ -368,7 +367,7 @@ static int slurp(const char *path, char **buf, size_t *len, struct session_error
 		n += got;
 		if (got == 0) {
 			if (ferror(f))
-				rc = fail(err, EC_ESYS, 0, "", "read error: %s", strerror(errno));
+				rc = session_fail(err, EC_ESYS, 0, "", "read error: %s", strerror(errno));
 			break;
 		}
 	}
@@ -385,9 +384,9 @@ static int slurp(const char *path, char **buf, size_t *len, struct session_error
 
 int session_csv_read(const char *path, struct ec_session *out, struct session_error *err)
 {
-	err_begin(err, path);
+	session_err_begin(err, path);
 	if (!path || !out || !err)
-		return fail(err, EC_EARG, 0, "", "invalid argument (NULL path, session or error)");
+		return session_fail(err, EC_EARG, 0, "", "invalid argument (NULL path, session or error)");
 	char *buf;
 	size_t len;
 	int rc = slurp(path, &buf, &len, err);
@@ -425,16 +424,16 @@ static int atomic_write(const char *path, int (*write)(FILE *f, const void *ctx)
 {
 	char tmp[sizeof err->file + 8];
 	if (snprintf(tmp, sizeof tmp, "%s.tmp", path) >= (int)sizeof tmp)
-		return fail(err, EC_EARG, 0, "", "path too long");
+		return session_fail(err, EC_EARG, 0, "", "path too long");
 	FILE *f = fopen(tmp, "wb");
 	if (!f)
-		return fail(err, errno == ENOENT ? EC_ENOTFOUND : EC_ESYS, 0, "", "cannot create %s: %s", tmp,
+		return session_fail(err, errno == ENOENT ? EC_ENOTFOUND : EC_ESYS, 0, "", "cannot create %s: %s", tmp,
 			    strerror(errno));
 	int rc = write(f, ctx);
 	if (rc == EC_EARG) {
 		fclose(f);
 		unlink(tmp);
-		return fail(err, rc, 0, "", "%s", earg_msg);
+		return session_fail(err, rc, 0, "", "%s", earg_msg);
 	}
 	/* the data must be on disk before the name points at it */
 	if (rc == EC_OK && (fflush(f) != 0 || fsync(fileno(f)) != 0))
@@ -450,7 +449,7 @@ static int atomic_write(const char *path, int (*write)(FILE *f, const void *ctx)
 	}
 	if (rc != EC_OK) {
 		unlink(tmp);
-		return fail(err, rc, 0, "", "write failed: %s", strerror(e));
+		return session_fail(err, rc, 0, "", "write failed: %s", strerror(e));
 	}
 	return EC_OK;
 }
@@ -459,9 +458,9 @@ static int write_session_cb(FILE *f, const void *ctx) { return session_csv_fwrit
 
 int session_csv_write(const char *path, const struct ec_session *s, struct session_error *err)
 {
-	err_begin(err, path);
+	session_err_begin(err, path);
 	if (!path || !s || !err)
-		return fail(err, EC_EARG, 0, "", "invalid argument (NULL path, session or error)");
+		return session_fail(err, EC_EARG, 0, "", "invalid argument (NULL path, session or error)");
 	char msg[96];
 	snprintf(msg, sizeof msg, "session not writable (more than %d pairs or a non-finite pose)", EC_MAX_FRAMES);
 	return atomic_write(path, write_session_cb, s, msg, err);
@@ -492,9 +491,9 @@ static int write_stream_cb(FILE *f, const void *ctx)
 int session_stream_write(const char *path, const struct session_stamped_pose *p, size_t n,
 			 struct session_error *err)
 {
-	err_begin(err, path);
+	session_err_begin(err, path);
 	if (!path || (!p && n) || !err)
-		return fail(err, EC_EARG, 0, "", "invalid argument (NULL path, poses or error)");
+		return session_fail(err, EC_EARG, 0, "", "invalid argument (NULL path, poses or error)");
 	struct stream_ctx c = {p, n};
 	return atomic_write(path, write_stream_cb, &c, "stream not writable (a non-finite pose or time going back)",
 			    err);
@@ -529,32 +528,32 @@ static int parse_mat4_text(const char *text, size_t len, double M[16], struct se
 				k++;
 			snprintf(field, sizeof field, "m%u%u", (unsigned)(row < 4 ? row : 3), (unsigned)(col < 4 ? col : 3));
 			if (row >= 4)
-				return fail(err, EC_EPARSE, line, "", "text after the 4 rows of the matrix");
+				return session_fail(err, EC_EPARSE, line, "", "text after the 4 rows of the matrix");
 			if (col >= 4)
-				return fail(err, EC_EPARSE, line, field, "more than 4 numbers in row %u", (unsigned)row + 1);
+				return session_fail(err, EC_EPARSE, line, field, "more than 4 numbers in row %u", (unsigned)row + 1);
 			if (parse_number(text + b, k - b, &M[4 * row + col], msg, sizeof msg))
-				return fail(err, EC_EPARSE, line, field, "%s", msg);
+				return session_fail(err, EC_EPARSE, line, field, "%s", msg);
 			col++;
 		}
 		if (col == 0)
 			continue;   /* blank line */
 		if (col < 4) {
 			snprintf(field, sizeof field, "m%u%u", (unsigned)row, (unsigned)col);
-			return fail(err, EC_EPARSE, line, field, "row %u has %u numbers, expected 4", (unsigned)row + 1,
+			return session_fail(err, EC_EPARSE, line, field, "row %u has %u numbers, expected 4", (unsigned)row + 1,
 				    (unsigned)col);
 		}
 		row++;
 	}
 	if (row < 4)
-		return fail(err, EC_EPARSE, line, "", "only %u rows, a 4x4 matrix needs 4", (unsigned)row);
+		return session_fail(err, EC_EPARSE, line, "", "only %u rows, a 4x4 matrix needs 4", (unsigned)row);
 	return EC_OK;
 }
 
 int session_read_mat4_txt(const char *path, struct ec_pose *out, struct session_error *err)
 {
-	err_begin(err, path);
+	session_err_begin(err, path);
 	if (!path || !out || !err)
-		return fail(err, EC_EARG, 0, "", "invalid argument (NULL path, pose or error)");
+		return session_fail(err, EC_EARG, 0, "", "invalid argument (NULL path, pose or error)");
 	char *buf;
 	size_t len;
 	int rc = slurp(path, &buf, &len, err);
@@ -567,7 +566,7 @@ int session_read_mat4_txt(const char *path, struct ec_pose *out, struct session_
 		return rc;
 	struct ec_pose p;
 	if (ec_pose_from_mat4(M, &p) != EC_OK)
-		return fail(err, EC_EPARSE, 0, "",
+		return session_fail(err, EC_EPARSE, 0, "",
 			    "not a rigid transform (rotation not orthonormal with det +1 within 1e-6, or last row not 0 0 0 1)");
 	*out = p;
 	return EC_OK;
@@ -575,12 +574,12 @@ int session_read_mat4_txt(const char *path, struct ec_pose *out, struct session_
 
 int session_viking_load(const char *dir, uint32_t n_frames, struct ec_session *out, struct session_error *err)
 {
-	err_begin(err, dir);
+	session_err_begin(err, dir);
 	if (!dir || !out || !err || n_frames == 0 || n_frames > EC_MAX_FRAMES)
-		return fail(err, EC_EARG, 0, "", "invalid argument (NULL, or frame count not in 1..%d)", EC_MAX_FRAMES);
+		return session_fail(err, EC_EARG, 0, "", "invalid argument (NULL, or frame count not in 1..%d)", EC_MAX_FRAMES);
 	struct ec_session *tmp = malloc(sizeof *tmp);
 	if (!tmp)
-		return fail(err, EC_ESYS, 0, "", "out of memory for the scratch session");
+		return session_fail(err, EC_ESYS, 0, "", "out of memory for the scratch session");
 	int rc = EC_OK;
 	for (uint32_t i = 0; i < n_frames && rc == EC_OK; i++) {
 		static const char *const name[3] = {"calib.device_tracking", "calib.calib_obj_tracking",
@@ -589,7 +588,7 @@ int session_viking_load(const char *dir, uint32_t n_frames, struct ec_session *o
 		for (int k = 0; k < 3 && rc == EC_OK; k++) {
 			char path[sizeof err->file];
 			if (snprintf(path, sizeof path, "%s/%s.%u.txt", dir, name[k], (unsigned)i) >= (int)sizeof path) {
-				rc = fail(err, EC_EARG, 0, "", "directory name too long");
+				rc = session_fail(err, EC_EARG, 0, "", "directory name too long");
 				break;
 			}
 			rc = session_read_mat4_txt(path, &T[k], err);
@@ -604,7 +603,7 @@ int session_viking_load(const char *dir, uint32_t n_frames, struct ec_session *o
 	if (rc == EC_OK) {
 		out->n = n_frames;
 		memcpy(out->pair, tmp->pair, n_frames * sizeof tmp->pair[0]);
-		err_begin(err, dir);
+		session_err_begin(err, dir);
 	}
 	free(tmp);
 	return rc;
@@ -617,12 +616,12 @@ int session_viking_load(const char *dir, uint32_t n_frames, struct ec_session *o
 
 int session_truth_read(const char *path, struct ec_pose *X, struct session_error *err)
 {
-	err_begin(err, path);
+	session_err_begin(err, path);
 	if (!path || !X || !err)
-		return fail(err, EC_EARG, 0, "", "invalid argument (NULL path, pose or error)");
+		return session_fail(err, EC_EARG, 0, "", "invalid argument (NULL path, pose or error)");
 	char *buf = malloc(TRUTH_MAX_BYTES);
 	if (!buf)
-		return fail(err, EC_ESYS, 0, "", "out of memory");
+		return session_fail(err, EC_ESYS, 0, "", "out of memory");
 	size_t len;
 	struct json_error je;
 	int rc = json_read_file(path, buf, TRUTH_MAX_BYTES, &len, &je);
@@ -632,12 +631,12 @@ int session_truth_read(const char *path, struct ec_pose *X, struct session_error
 	free(buf);
 	if (rc != EC_OK) {
 		if (je.column)
-			return fail(err, rc, je.line, je.key, "%s (column %u)", je.msg, (unsigned)je.column);
-		return fail(err, rc, 0, je.key, "%s", je.msg);
+			return session_fail(err, rc, je.line, je.key, "%s (column %u)", je.msg, (unsigned)je.column);
+		return session_fail(err, rc, 0, je.key, "%s", je.msg);
 	}
 	struct ec_pose p;
 	if (ec_pose_from_mat4(M, &p) != EC_OK)
-		return fail(err, EC_EPARSE, 0, TRUTH_KEY,
+		return session_fail(err, EC_EPARSE, 0, TRUTH_KEY,
 			    "not a rigid transform (rotation not orthonormal with det +1 within 1e-6, or last row not 0 0 0 1)");
 	*X = p;
 	return EC_OK;
@@ -677,8 +676,8 @@ int session_stream_read(const char *path, enum session_stream_format fmt, struct
 			uint32_t *line_of, size_t cap, size_t *n, struct session_error *err)
 {
 	if (fmt != SESSION_STREAM_ENDOCAL && fmt != SESSION_STREAM_ETHZ) {
-		err_begin(err, path);
-		return fail(err, EC_EARG, 0, "", "unknown stream format %d", (int)fmt);
+		session_err_begin(err, path);
+		return session_fail(err, EC_EARG, 0, "", "unknown stream format %d", (int)fmt);
 	}
 	return stamped_read(path, fmt, out, line_of, cap, n, err);
 }
@@ -688,9 +687,9 @@ static int stamped_read(const char *path, enum session_stream_format fmt, struct
 {
 	const char *const *col = fmt == SESSION_STREAM_ETHZ ? eth_col : stream_col;
 	int want_header = fmt == SESSION_STREAM_ENDOCAL;
-	err_begin(err, path);
+	session_err_begin(err, path);
 	if (!path || !out || !n || !err || cap == 0)
-		return fail(err, EC_EARG, 0, "", "invalid argument (NULL, or capacity 0)");
+		return session_fail(err, EC_EARG, 0, "", "invalid argument (NULL, or capacity 0)");
 	char *text;
 	size_t len;
 	int rc = slurp(path, &text, &len, err);
@@ -702,7 +701,7 @@ static int stamped_read(const char *path, enum session_stream_format fmt, struct
 		free(text);
 		free(tmp);
 		free(ltmp);
-		return fail(err, EC_ESYS, 0, "", "out of memory for %zu poses", cap);
+		return session_fail(err, EC_ESYS, 0, "", "out of memory for %zu poses", cap);
 	}
 	size_t count = 0, pos = 0;
 	uint32_t line = 0;
@@ -727,13 +726,13 @@ static int stamped_read(const char *path, enum session_stream_format fmt, struct
 			if (!is_stream_header(text + a, e - a)) {
 				char shown[64];
 				show(shown, sizeof shown, text + a, e - a);
-				rc = fail(err, EC_EPARSE, line, "", "header '%s' is not '" SESSION_STREAM_HEADER "'", shown);
+				rc = session_fail(err, EC_EPARSE, line, "", "header '%s' is not '" SESSION_STREAM_HEADER "'", shown);
 				break;
 			}
 			continue;
 		}
 		if (count >= cap) {
-			rc = fail(err, EC_ECAPACITY, line, "", "more than %zu poses (the capacity given)", cap);
+			rc = session_fail(err, EC_ECAPACITY, line, "", "more than %zu poses (the capacity given)", cap);
 			break;
 		}
 		double v[8];
@@ -749,7 +748,7 @@ static int stamped_read(const char *path, enum session_stream_format fmt, struct
 			while (fe > b && is_blank(text[fe - 1]))
 				fe--;
 			if (parse_number(text + b, fe - b, &v[c], msg, sizeof msg)) {
-				rc = fail(err, EC_EPARSE, line, col[c], "%s", msg);
+				rc = session_fail(err, EC_EPARSE, line, col[c], "%s", msg);
 				break;
 			}
 			if (q >= e) {
@@ -758,21 +757,21 @@ static int stamped_read(const char *path, enum session_stream_format fmt, struct
 			}
 			q++;
 			if (c == 7)
-				rc = fail(err, EC_EPARSE, line, "", "extra field after '%s' (a line has 8 fields)", col[7]);
+				rc = session_fail(err, EC_EPARSE, line, "", "extra field after '%s' (a line has 8 fields)", col[7]);
 		}
 		if (rc != EC_OK)
 			break;
 		if (c < 8) {
-			rc = fail(err, EC_EPARSE, line, col[c], "missing field (line has %d of 8 fields)", c);
+			rc = session_fail(err, EC_EPARSE, line, col[c], "missing field (line has %d of 8 fields)", c);
 			break;
 		}
 		if (count && v[0] < tmp[count - 1].t_s) {
-			rc = fail(err, EC_EPARSE, line, "t", "time goes backwards: %.17g s after %.17g s", v[0],
+			rc = session_fail(err, EC_EPARSE, line, "t", "time goes backwards: %.17g s after %.17g s", v[0],
 				  tmp[count - 1].t_s);
 			break;
 		}
 		if (fabs(v[0]) >= SESSION_STREAM_MAX_T_S) {
-			rc = fail(err, EC_EPARSE, line, "t", "time %.17g s out of range (|t| < %g)", v[0], SESSION_STREAM_MAX_T_S);
+			rc = session_fail(err, EC_EPARSE, line, "t", "time %.17g s out of range (|t| < %g)", v[0], SESSION_STREAM_MAX_T_S);
 			break;
 		}
 		int eth = fmt == SESSION_STREAM_ETHZ;
@@ -781,7 +780,7 @@ static int stamped_read(const char *path, enum session_stream_format fmt, struct
 			qv[0] = v[4], qv[1] = v[5], qv[2] = v[6], qv[3] = v[7];
 		struct session_stamped_pose sp;
 		if (read_quat(qv, &sp.T.q, &norm)) {
-			rc = fail(err, EC_EPARSE, line, eth ? "qx" : "qw", "quaternion %s has norm %.9g, not 1 within %g",
+			rc = session_fail(err, EC_EPARSE, line, eth ? "qx" : "qw", "quaternion %s has norm %.9g, not 1 within %g",
 				  eth ? "qx..qw" : "qw..qz", norm, SESSION_QUAT_NORM_TOL);
 			break;
 		}
@@ -793,13 +792,13 @@ static int stamped_read(const char *path, enum session_stream_format fmt, struct
 	}
 	free(text);
 	if (rc == EC_OK && count == 0)
-		rc = fail(err, EC_EPARSE, 0, "", "no poses in the file");
+		rc = session_fail(err, EC_EPARSE, 0, "", "no poses in the file");
 	if (rc == EC_OK) {
 		memcpy(out, tmp, count * sizeof *tmp);
 		if (line_of)
 			memcpy(line_of, ltmp, count * sizeof *ltmp);
 		*n = count;
-		err_begin(err, path);
+		session_err_begin(err, path);
 	}
 	free(tmp);
 	free(ltmp);

@@ -6,6 +6,8 @@
  *   endocal calibrate --hand H.csv --eye E.csv [--format endocal|ethz] [--eye-inverse]
  *                     [--offset-ms D | --estimate-offset] [--max-gap-ms G] [options]
  *       two raw, unsynchronized pose streams (calibrate_streams.c)
+ *   endocal calibrate --lcm-log FILE [--channel ENDOCAL_PAIR] [options]
+ *       the daemon's collection from an lcm-logger recording of its pairs
  *   endocal calibrate [--select S --motions N --theta-t DEG --json ...]
  *       without a session: asks the running daemon over LCM (as endocal request calibrate)
  *
@@ -48,6 +50,9 @@ static void usage(FILE *f)
 		"       endocal calibrate --viking DIR --frames N [options]\n"
 		"       endocal calibrate --hand H.csv --eye E.csv [--format endocal|ethz] [--eye-inverse]\n"
 		"                         [--offset-ms D | --estimate-offset] [--max-gap-ms G] [options]\n"
+		"       endocal calibrate --lcm-log FILE [--channel CH] [options]\n"
+		"           (the pairs of the daemon's collection in an lcm-logger recording, default\n"
+		"           channel ENDOCAL_PAIR: the daemon's calibration re-run exactly)\n"
 		"       endocal calibrate [--select vq|temporal|all] [--motions N] [--theta-t DEG] [--json]\n"
 		"           (no session: the running daemon calibrates its collection, over LCM)\n"
 		"  SESSION.csv has the header " SESSION_CSV_HEADER "\n"
@@ -330,10 +335,11 @@ static int wants_offline(int argc, char **argv)
 	static const char *const with_value[] = {"--method", "--select", "--codebook", "--angle-threshold", "--seed",
 						 "--exhaustive-fraction", "--length-scale", "--truth", "--frames", "--vq-sample",
 						 "--selection", "--motions", "--theta-t", "--timeout", "--lcm-url",
-						 "--accept-rot", "--accept-trans", "--accept-g-spread"};
+						 "--accept-rot", "--accept-trans", "--accept-g-spread", "--channel"};
 	for (int i = 1; i < argc; i++) {
 		const char *a = argv[i];
 		if (!strcmp(a, "--viking") || !strncmp(a, "--viking=", 9) || !strcmp(a, "--help") || !strcmp(a, "-h") ||
+		    !strcmp(a, "--lcm-log") || !strncmp(a, "--lcm-log=", 10) ||
 		    !strcmp(a, "--hand") || !strncmp(a, "--hand=", 7) || !strcmp(a, "--eye") || !strncmp(a, "--eye=", 6))
 			return 1;
 		if (a[0] != '-')
@@ -353,7 +359,8 @@ static int cmd_calibrate(int argc, char **argv)
 		return endocal_request_main(argc, argv, "calibrate", BUS_CMD_CALIBRATE);
 	enum { O_METHOD = 256, O_SELECT, O_CODEBOOK, O_ANGLE, O_SEED, O_EXH, O_NOGATE, O_NOREFINE, O_NOROBUST,
 	       O_LSCALE, O_TRUTH, O_JSON, O_VIKING, O_FRAMES, O_HAND, O_EYE, O_FORMAT, O_EYEINV, O_OFFSET, O_ESTIMATE,
-	       O_MAXGAP, O_ACC_ROT, O_ACC_TRANS, O_ACC_G, O_VQSAMPLE };
+	       O_MAXGAP, O_ACC_ROT, O_ACC_TRANS, O_ACC_G, O_VQSAMPLE, O_LCMLOG,
+	       O_CHANNEL };
 	static const struct option longopts[] = {
 		{"method", required_argument, 0, O_METHOD},      {"select", required_argument, 0, O_SELECT},
 		{"selection", required_argument, 0, O_SELECT},   /* the old spelling of the daemon's verb */
@@ -369,13 +376,14 @@ static int cmd_calibrate(int argc, char **argv)
 		{"max-gap-ms", required_argument, 0, O_MAXGAP},
 		{"accept-rot", required_argument, 0, O_ACC_ROT}, {"accept-trans", required_argument, 0, O_ACC_TRANS},
 		{"accept-g-spread", required_argument, 0, O_ACC_G}, {"vq-sample", required_argument, 0, O_VQSAMPLE},
+		{"lcm-log", required_argument, 0, O_LCMLOG},     {"channel", required_argument, 0, O_CHANNEL},
 		{"help", no_argument, 0, 'h'},                   {0, 0, 0, 0},
 	};
 	struct calib_options o;
 	calib_options_default(&o);
 	struct accept_limits lim;
 	accept_limits_default(&lim);
-	const char *truth = NULL, *viking = NULL;
+	const char *truth = NULL, *viking = NULL, *lcmlog = NULL, *channel = NULL;
 	int json = 0, have_offset = 0, stream_opt = 0;
 	double v, frames = 0;
 	struct streams_opts so = {NULL, NULL, SESSION_STREAM_ENDOCAL, 0, 0, 0, STREAMS_DEFAULT_MAX_GAP_MS};
@@ -428,6 +436,8 @@ static int cmd_calibrate(int argc, char **argv)
 		case O_TRUTH: truth = optarg; break;
 		case O_JSON: json = 1; break;
 		case O_VIKING: viking = optarg; break;
+		case O_LCMLOG: lcmlog = optarg; break;
+		case O_CHANNEL: channel = optarg; break;
 		case O_FRAMES:
 			if (parse_double("--frames", optarg, 1, EC_MAX_FRAMES, &frames) || frames != floor(frames))
 				return 2;
@@ -473,15 +483,17 @@ static int cmd_calibrate(int argc, char **argv)
 	}
 	const char *src = optind < argc ? argv[optind] : NULL;
 	if (so.hand || so.eye || stream_opt) {
-		if (!so.hand || !so.eye || src || viking) {
-			fprintf(stderr, "endocal calibrate: --hand and --eye go together, without a session file or --viking\n");
+		if (!so.hand || !so.eye || src || viking || lcmlog) {
+			fprintf(stderr, "endocal calibrate: --hand and --eye go together, without a session file, --viking "
+					"or --lcm-log\n");
 			return 2;
 		}
 		if (have_offset && so.estimate) {
 			fprintf(stderr, "endocal calibrate: --offset-ms and --estimate-offset exclude each other\n");
 			return 2;
 		}
-	} else if ((!src) == (!viking) || optind + (src != NULL) != argc || (viking && frames == 0)) {
+	} else if ((src != NULL) + (viking != NULL) + (lcmlog != NULL) != 1 || optind + (src != NULL) != argc ||
+		   (viking && frames == 0) || (channel && !lcmlog)) {
 		usage(stderr);
 		return 2;
 	}
@@ -504,7 +516,10 @@ static int cmd_calibrate(int argc, char **argv)
 		return report(&r, &o, both, NULL, &lim, json);   /* the paired session stays inside */
 	}
 	int rc = viking ? session_viking_load(viking, (uint32_t)frames, &session, &serr)
-			: session_csv_read(src, &session, &serr);
+		 : lcmlog ? session_lcmlog_read(lcmlog, channel, &session, NULL, &serr)
+			  : session_csv_read(src, &session, &serr);
+	if (lcmlog)
+		src = lcmlog;
 	if (rc != EC_OK) {
 		fprintf(stderr, "endocal calibrate: %s\n", session_error_format(&serr, msg, sizeof msg));
 		return 1;
@@ -518,8 +533,11 @@ static int cmd_calibrate(int argc, char **argv)
 	}
 	int bad = ec_session_first_invalid(&session);
 	if (bad >= 0) {
-		fprintf(stderr, "endocal calibrate: %s: sample %d (data line %d) has an invalid pose\n", viking ? viking : src,
-			bad, bad + 2);
+		if (lcmlog)
+			fprintf(stderr, "endocal calibrate: %s: pair %d of the collection has an invalid pose\n", src, bad);
+		else
+			fprintf(stderr, "endocal calibrate: %s: sample %d (data line %d) has an invalid pose\n",
+				viking ? viking : src, bad, bad + 2);
 		return 1;
 	}
 	struct calib_report r;
@@ -533,4 +551,4 @@ static int cmd_calibrate(int argc, char **argv)
 	}
 	return report(&r, &o, viking ? viking : src, &session, &lim, json);
 }
-ENDOCAL_COMMAND(calibrate, cmd_calibrate, "offline hand-eye calibration of a recorded session (CSV)");
+ENDOCAL_COMMAND(calibrate, cmd_calibrate, "offline hand-eye calibration of a recorded session (CSV, LCM log)");
