@@ -82,7 +82,8 @@ TESTS := $(TEST_C:tests/%.c=$(BUILD)/tests/%) $(TEST_CXX:tests/%.cpp=$(BUILD)/te
 DEB_PKGS := gcc g++ make pkg-config libopencv-dev libeigen3-dev libserialport-dev \
   libturbojpeg0-dev libpng-dev libtbb-dev zlib1g-dev liblapack-dev libblas-dev libgfortran-12-dev liblcm-dev liblcm-bin libglib2.0-dev libcmocka-dev systemd iproute2 util-linux jq \
   clang libclang-rt-14-dev \
-  qemu-system-x86 busybox-static cpio kmod
+  qemu-system-x86 busybox-static cpio kmod \
+  librsvg2-bin
 
 # keep objects (they are intermediate files of the chained rules)
 .SECONDARY:

@@ -10,6 +10,9 @@
 #   4. the Python client does the same (skipped, with a line saying so, when no lcm
 #      Python module can be had: set ENDOCAL_PYTHON to an interpreter that has one)
 #   5. `endocal calibrate --lcm-log` on the recording gives the daemon's X (to 1e-9)
+#   6. the daemon saved handeye-report.svg beside handeye.json; `endocal report` makes
+#      one from handeye.json (and its session.csv) and from a session; all render
+#      (rsvg-convert to PNG)
 # The documented examples are the files that are built: docs/integration.md must hold
 # them verbatim.
 set -eu
@@ -120,6 +123,27 @@ rc1=$?
 set -e
 [ $rc1 = 1 ] && grep -q 'no pair of a collection on NOPE' "$WORK/e1" || fail "--channel NOPE: exit $rc1: $(cat "$WORK/e1")"
 ok "a channel that is not in the log: $(cat "$WORK/e1")"
+
+echo "== 6. the report page: saved beside handeye.json, and made offline from it; both render"
+[ -s "$WORK/handeye-report.svg" ] || fail "no handeye-report.svg beside handeye.json"
+[ ! -e "$WORK/.handeye-report.svg.tmp" ] || fail "a temporary report was left behind"
+"$BIN/endocal" report "$WORK/handeye.json" --out "$WORK/offline-report.svg" >/dev/null || fail "endocal report handeye.json"
+grep -q 'recomputed: equal to the saved X' "$WORK/offline-report.svg" ||
+	fail "endocal report: the session beside handeye.json does not give its X"
+"$BIN/endocal" report "$WORK/session.csv" --out "$WORK/session-report.svg" >/dev/null || fail "endocal report session.csv"
+command -v rsvg-convert >/dev/null || fail "rsvg-convert missing (librsvg2-bin: make deps)"
+for f in handeye-report offline-report session-report; do
+	rsvg-convert -o "$WORK/$f.png" "$WORK/$f.svg" 2>"$WORK/rsvg.err" || fail "$f.svg does not render: $(cat "$WORK/rsvg.err")"
+	[ "$(stat -c %s "$WORK/$f.png")" -gt 20000 ] || fail "$f.png is nearly empty"
+done
+for part in 'verdict: not evaluated' 'X = T_marker_from_camera' 'predicted error of X' 'G spread' \
+	'rotation axes of the motions' 'per-frame residual: rotation' 'per-frame residual: translation' 'endocal 0' \
+	'method cga, selection vq'; do
+	grep -q "$part" "$WORK/handeye-report.svg" || fail "handeye-report.svg lacks '$part'"
+done
+mkdir -p "$build/test-logs" && cp "$WORK/handeye-report.png" "$build/test-logs/it_integration-handeye-report.png"
+ok "handeye-report.svg saved by the daemon; endocal report from handeye.json and from session.csv;" \
+	"all three render (PNG of the daemon's: $build/test-logs/it_integration-handeye-report.png)"
 dm_daemon_stop
 dm_sim_stop
 echo "it_integration: ok"

@@ -110,6 +110,15 @@ int calstore_parse(const char *text, size_t len, const char *name, struct calsto
  * already in place (readers see it) but its rename may not survive a power cut. */
 int calstore_save(const char *dir, const struct calstore_record *rec, struct calstore_error *err);
 
+/* Writes text[0..len) as dir/name by the same protocol without the backup: a temporary
+ * ".name.tmp" written, fsync'ed, renamed over name, the directory fsync'ed (used for
+ * handeye-report.svg beside handeye.json). name: no '/', under CALSTORE_ID_LEN bytes.
+ * Returns EC_OK; EC_EARG; EC_ESYS (errno kept, err says which file and why); on failure
+ * dir/name is the old file (or absent) and the temporary is removed, except as for
+ * calstore_save when only the directory fsync failed. */
+int calstore_write_atomic(const char *dir, const char *name, const char *text, size_t len,
+			  struct calstore_error *err);
+
 /* Loads DIR/handeye.json (or the previous result, handeye.json.bak). Returns EC_OK;
  * EC_ENOTFOUND (no such file: nothing saved yet); EC_ESYS (unreadable); EC_ECAPACITY
  * (larger than CALSTORE_MAX_BYTES); the codes of calstore_parse. *out untouched on

@@ -42,6 +42,7 @@
 #include "endocal/calib.h"
 #include "endocal/calstore.h"
 #include "endocal/motion.h"
+#include "endocal/report.h"
 #include "endocal/sync.h"
 #include "endocal/timeoffset.h"
 
@@ -111,6 +112,7 @@ struct calworker {
 	struct calib_work work;
 	struct timeoffset_work to_work;      /* the joint refinement's scratch */
 	struct ec_session to_pairs;          /* the pairs made at the estimated offset */
+	char report[REPORT_MAX_BYTES];   /* handeye-report.svg is formatted here (report.h) */
 };
 
 /* Starts the thread. Returns EC_OK, EC_EARG (NULL), EC_ESYS (eventfd or thread). */

@@ -173,6 +173,16 @@ static void do_calibrate(struct calworker *w)
 	struct calstore_error err;
 	r->save_status = calstore_save(q->state_dir, c, &err);
 	copy_str(r->save_message, sizeof r->save_message, r->save_status == EC_OK ? "saved" : err.msg);
+	if (r->save_status != EC_OK)
+		return;
+	/* the page a person reads, beside the result; a failure to write it is logged by
+	 * the message, the result stands */
+	char when[32], src[96];
+	snprintf(src, sizeof src, "endocald collection (%u pairs%s)", pairs->n,
+		 q->estimate_offset ? ", paired at the estimated time offset" : "");
+	struct report_info info = {"endocal " ENDOCAL_VERSION, report_time_utc(c->utime, when, sizeof when), src, NULL};
+	if (report_svg_save(q->state_dir, pairs, p, &w->work, &info, w->report, &err) != EC_OK)
+		snprintf(r->save_message, sizeof r->save_message, "saved; %s not written: %.200s", REPORT_FILE, err.msg);
 }
 
 static void do_latency(struct calworker *w)

@@ -391,8 +391,10 @@ void daemon_handle_job(struct daemon *d)
 	add_metric(m, "predicted_trans_err_mm", r->verdict.trans_mm);
 	if (r->save_status == EC_OK) {
 		m->status = EC_OK;
-		set_text(m->message, sizeof m->message, "%s; saved in %s/%s", r->message, d->cfg.state_dir,
-			 CALSTORE_FILE);
+		/* save_message is "saved", or says what of the rest (the report page) failed */
+		int extra = strcmp(r->save_message, "saved") != 0;
+		set_text(m->message, sizeof m->message, "%s; saved in %s/%s%s%s", r->message, d->cfg.state_dir,
+			 CALSTORE_FILE, extra ? "; " : "", extra ? r->save_message : "");
 		d->calib_state = BUS_CAL_DONE;
 	} else {
 		m->status = EC_ESYS;

@@ -373,6 +373,68 @@ static int sys_fail(struct calstore_error *err, const char *dir, const char *fil
 	return EC_ESYS;
 }
 
+/* a failed save leaves no half-written temporary behind (a full disk, a file size
+ * limit): only the old file, as before the call */
+static void drop_tmp(int dfd, const char *tmp)
+{
+	int e = errno;
+	unlinkat(dfd, tmp, 0);
+	errno = e;
+}
+
+/* Writes text into dir/tmp (created 0644, fsync'ed, closed); on failure removes it. */
+static int write_tmp(int dfd, const char *dir, const char *tmp, const char *text, size_t len,
+		     struct calstore_error *err)
+{
+	int fd = openat(dfd, tmp, O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
+	if (fd < 0)
+		return sys_fail(err, dir, tmp, "create");
+	int rc = EC_OK;
+	/* the file mode is what other processes need to read the result, whatever umask */
+	if (fchmod(fd, 0644) != 0 || write_all(fd, text, len) != 0 || fsync(fd) != 0) {
+		rc = sys_fail(err, dir, tmp, "write");
+		close(fd);
+	} else if (close(fd) != 0) {
+		rc = sys_fail(err, dir, tmp, "close");
+	}
+	if (rc != EC_OK)
+		drop_tmp(dfd, tmp);
+	return rc;
+}
+
+/* Renames dir/tmp over dir/name, then fsyncs the directory so the rename lasts. */
+static int commit_tmp(int dfd, const char *dir, const char *tmp, const char *name, struct calstore_error *err)
+{
+	if (renameat(dfd, tmp, dfd, name) != 0) {
+		int rc = sys_fail(err, dir, name, "rename");
+		drop_tmp(dfd, tmp);
+		return rc;
+	}
+	if (fsync(dfd) != 0)
+		return sys_fail(err, dir, ".", "fsync directory");
+	if (err)
+		err->msg[0] = '\0';
+	return EC_OK;
+}
+
+static int open_dir(const char *dir, struct calstore_error *err)
+{
+	int dfd = open(dir, O_RDONLY | O_DIRECTORY | O_CLOEXEC);
+	if (dfd < 0) {
+		int e = errno;
+		set_err(err, "%s: open directory: %s", dir, strerror(e));
+		errno = e;
+	}
+	return dfd;
+}
+
+static void close_keep_errno(int fd)
+{
+	int e = errno;
+	close(fd);
+	errno = e;
+}
+
 int calstore_save(const char *dir, const struct calstore_record *rec, struct calstore_error *err)
 {
 	if (!dir || !rec)
@@ -384,69 +446,50 @@ int calstore_save(const char *dir, const struct calstore_record *rec, struct cal
 		set_err(err, "%s/%s: cannot format the result: %s", dir, CALSTORE_FILE, ec_strerror(rc));
 		return rc;
 	}
-
-	int dfd = open(dir, O_RDONLY | O_DIRECTORY | O_CLOEXEC);
-	if (dfd < 0) {
-		int e = errno;
-		set_err(err, "%s: open directory: %s", dir, strerror(e));
-		errno = e;
+	int dfd = open_dir(dir, err);
+	if (dfd < 0)
 		return EC_ESYS;
-	}
-	int fd = openat(dfd, TMP_NAME, O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
-	if (fd < 0) {
-		rc = sys_fail(err, dir, TMP_NAME, "create");
+	rc = write_tmp(dfd, dir, TMP_NAME, text, len, err);
+	if (rc != EC_OK)
 		goto out;
-	}
-	/* the file mode is what other processes need to read the result, whatever umask */
-	if (fchmod(fd, 0644) != 0 || write_all(fd, text, len) != 0 || fsync(fd) != 0) {
-		rc = sys_fail(err, dir, TMP_NAME, "write");
-		close(fd);
-		goto out_tmp;
-	}
-	if (close(fd) != 0) {
-		rc = sys_fail(err, dir, TMP_NAME, "close");
-		goto out_tmp;
-	}
 	/* keep the previous result: link, then rename over the old backup */
 	if (unlinkat(dfd, BAK_TMP_NAME, 0) != 0 && errno != ENOENT) {
 		rc = sys_fail(err, dir, BAK_TMP_NAME, "remove stale");
-		goto out_tmp;
+		drop_tmp(dfd, TMP_NAME);
+		goto out;
 	}
 	if (linkat(dfd, CALSTORE_FILE, dfd, BAK_TMP_NAME, 0) == 0) {
 		if (renameat(dfd, BAK_TMP_NAME, dfd, CALSTORE_BACKUP) != 0) {
 			rc = sys_fail(err, dir, CALSTORE_BACKUP, "rename backup");
-			goto out_tmp;
+			drop_tmp(dfd, TMP_NAME);
+			goto out;
 		}
 	} else if (errno != ENOENT) {
 		rc = sys_fail(err, dir, CALSTORE_FILE, "link as backup");
-		goto out_tmp;
-	}
-	if (renameat(dfd, TMP_NAME, dfd, CALSTORE_FILE) != 0) {
-		rc = sys_fail(err, dir, CALSTORE_FILE, "rename");
-		goto out_tmp;
-	}
-	if (fsync(dfd) != 0) {
-		rc = sys_fail(err, dir, ".", "fsync directory");
+		drop_tmp(dfd, TMP_NAME);
 		goto out;
 	}
-	rc = EC_OK;
-	if (err)
-		err->msg[0] = '\0';
-	goto out;
-out_tmp:
-	{
-		/* a failed save leaves no half-written temporary behind (a full disk, a file
-		 * size limit): only the old handeye.json, as before the call */
-		int e = errno;
-		unlinkat(dfd, TMP_NAME, 0);
-		errno = e;
-	}
+	rc = commit_tmp(dfd, dir, TMP_NAME, CALSTORE_FILE, err);
 out:
-	{
-		int e = errno;
-		close(dfd);
-		errno = e;
-	}
+	close_keep_errno(dfd);
+	return rc;
+}
+
+int calstore_write_atomic(const char *dir, const char *name, const char *text, size_t len,
+			  struct calstore_error *err)
+{
+	if (!dir || !name || !*name || strchr(name, '/') || (!text && len))
+		return EC_EARG;
+	char tmp[CALSTORE_ID_LEN + 8];
+	if (snprintf(tmp, sizeof tmp, ".%s.tmp", name) >= (int)sizeof tmp)
+		return EC_EARG;
+	int dfd = open_dir(dir, err);
+	if (dfd < 0)
+		return EC_ESYS;
+	int rc = write_tmp(dfd, dir, tmp, text ? text : "", len, err);
+	if (rc == EC_OK)
+		rc = commit_tmp(dfd, dir, tmp, name, err);
+	close_keep_errno(dfd);
 	return rc;
 }
 
