@@ -33,7 +33,7 @@ endif
 
 CC := gcc
 CXX := g++
-PKG_LIBS := opencv4 libserialport lcm libturbojpeg libpng
+PKG_LIBS := opencv4 libserialport lcm libturbojpeg libpng jansson
 # recursive (=) so pkg-config runs after `make deps` has installed the packages
 PKG_CFLAGS = $(shell pkg-config --cflags eigen3 opencv4 lcm 2>/dev/null)
 PKG_LDLIBS = $(shell pkg-config --libs $(PKG_LIBS) 2>/dev/null)
@@ -83,7 +83,7 @@ DEB_PKGS := gcc g++ make pkg-config libopencv-dev libeigen3-dev libserialport-de
   libturbojpeg0-dev libpng-dev libtbb-dev zlib1g-dev liblapack-dev libblas-dev libgfortran-12-dev liblcm-dev liblcm-bin libglib2.0-dev libcmocka-dev systemd iproute2 util-linux jq \
   clang libclang-rt-14-dev \
   qemu-system-x86 busybox-static cpio kmod \
-  librsvg2-bin
+  librsvg2-bin libjansson-dev
 
 # keep objects (they are intermediate files of the chained rules)
 .SECONDARY:

@@ -183,10 +183,10 @@ static void test_parse_errors(void **state)
 	edit("\"t_mm\": [", "\"t_mm\": [1, ");
 	expect_parse_error(EC_EPARSE, "t_mm");
 	formatted(1);
-	edit("\"t_mm\": [13.5,", "\"t_mm\": [13.5000001,");   /* the matrix still says 13.5 */
+	edit("\"t_mm\": [\n    13.5,", "\"t_mm\": [\n    13.5000001,");   /* the matrix still says 13.5 */
 	expect_parse_error(EC_EPARSE, "X_marker_from_camera");
 	formatted(1);
-	edit("\"q_wxyz\": [", "\"q_wxyz\": [2");
+	edit("\"q_wxyz\": [\n    ", "\"q_wxyz\": [\n    2");
 	expect_parse_error(EC_EPARSE, "q_wxyz");
 	formatted(1);
 	edit("\"quality\": {", "\"quality\": {\"cond\": 1,");   /* duplicate key */

@@ -1,5 +1,7 @@
-/* test_json.c — JSON writer (escaping, round trip of doubles, every error) and reader
- * (keys, paths, 4x4 matrices, errors with line/column/key). */
+/* test_json.c — json.h over jansson: writer (escaping, round trip of doubles, every
+ * structure error, nothing written on an error) and reader (keys, paths, 4x4 matrices;
+ * the bad documents, each with jansson's reason at its line and byte column, or the key
+ * and what is wrong with its value). */
 #include "ec_test.h"
 
 #include <string.h>
@@ -27,7 +29,7 @@ static void test_writer_round_trip(void **state)
 		json_kv_string(&w, "name", tricky);
 		json_kv_bool(&w, "yes", 1);
 		json_key(&w, "nothing");
-		json_null(&w);
+		json_put_null(&w);
 		json_key(&w, "timing_ms");
 		json_begin_object(&w);
 		json_kv_number(&w, "total", 12.5);
@@ -77,8 +79,7 @@ static void test_writer_errors(void **state)
 	json_kv_number(&w, "later", 2);
 	json_end_object(&w);
 	assert_int_equal(json_finish(&w), EC_ENUMERIC);
-	assert_null(strstr(buf, "nan"));
-	assert_null(strstr(buf, "later"));   /* sticky: nothing after the error */
+	assert_string_equal(buf, "");   /* on an error nothing is written */
 	double M[16] = {0};
 	M[5] = INFINITY;
 	json_init_buf(&w, buf, sizeof buf);
@@ -122,6 +123,18 @@ static void test_writer_errors(void **state)
 	assert_int_equal(json_finish(&w), EC_ESTATE);
 	json_init_buf(&w, buf, sizeof buf);
 	assert_int_equal(json_finish(&w), EC_ESTATE);   /* nothing written */
+	json_init_buf(&w, buf, sizeof buf);
+	json_begin_object(&w);
+	json_kv_int(&w, "k", 1);
+	json_kv_int(&w, "k", 2);   /* a key twice: the document would be refused on reading */
+	json_end_object(&w);
+	assert_int_equal(json_finish(&w), EC_ESTATE);
+	json_init_buf(&w, buf, sizeof buf);
+	json_begin_object(&w);
+	json_kv_string(&w, "s", "bad \xff UTF-8");   /* not UTF-8: refused, not passed on */
+	json_end_object(&w);
+	assert_int_equal(json_finish(&w), EC_EARG);
+	assert_string_equal(buf, "");
 	json_init_buf(&w, buf, sizeof buf);
 	for (int k = 0; k <= JSON_MAX_DEPTH; k++)
 		json_begin_array(&w);
@@ -168,38 +181,42 @@ struct bad_doc {
 static void test_reader_errors(void **state)
 {
 	(void)state;
+	/* syntax errors: jansson's reason, placed at the start of the token it stopped on
+	 * (line, column in bytes); errors about a value: the key and what, no place */
 	static const struct bad_doc bad[] = {
-		{"{\"a\": 1,\n \"b\": 2\n \"c\": 3}", "a", EC_EPARSE, 3, 2, "expected ','"},
-		{"{\"a\": 1} x", "a", EC_EPARSE, 1, 10, "after the end"},
-		{"{\"a\": 1, \"a\": 2}", "a", EC_EPARSE, 1, 10, "duplicate"},
+		{"{\"a\": 1,\n \"b\": 2\n \"c\": 3}", "a", EC_EPARSE, 3, 2, "'}' expected near '\"c\"'"},
+		{"{\"a\": 1} x", "a", EC_EPARSE, 1, 10, "end of file expected"},
+		{"{\"a\": 1, \"a\": 2}", "a", EC_EPARSE, 1, 10, "duplicate object key"},
 		{"{\"a\": 1}", "b", EC_ENOTFOUND, 0, 0, "no such key"},
 		{"{\"a\": {\"b\": 1}}", "a.c", EC_ENOTFOUND, 0, 0, "no such key"},
-		{"{\"a\": 1}", "a.b", EC_EPARSE, 1, 7, "not an object"},
-		{"{\"a\": \"1\"}", "a", EC_EPARSE, 1, 7, "a string, expected a number"},
-		{"{\"a\": NaN}", "a", EC_EPARSE, 1, 7, "unexpected character 'N'"},
-		{"{\"a\": 1e999}", "a", EC_EPARSE, 1, 7, "out of range"},
-		{"{\"a\": 01}", "a", EC_EPARSE, 1, 8, "expected ','"},
-		{"{\"a\": 1.}", "a", EC_EPARSE, 1, 7, "after '.'"},
-		{"{\"a\": -}", "a", EC_EPARSE, 1, 7, "bad number"},
-		{"{\"a\": \"x\\q\"}", "a", EC_EPARSE, 1, 9, "unknown escape"},
-		{"{\"a\": \"\\udc00\"}", "a", EC_EPARSE, 1, 8, "lone low surrogate"},
-		{"{\"a\": \"\\ud800x\"}", "a", EC_EPARSE, 1, 8, "high surrogate"},
-		{"{\"a\": \"abc", "a", EC_EPARSE, 1, 7, "unterminated string"},
-		{"{\"a\": \"a\tb\"}", "a", EC_EPARSE, 1, 9, "control character"},
-		{"{\"a\": [1, 2", "a", EC_EPARSE, 1, 7, "unterminated array"},
-		{"{\"a\" 1}", "a", EC_EPARSE, 1, 6, "expected ':'"},
-		{"{1: 2}", "a", EC_EPARSE, 1, 2, "string key"},
-		{"[1, 2]", "a", EC_EPARSE, 1, 1, "an array, not an object"},
-		{"", "a", EC_EPARSE, 1, 1, "unexpected end"},
-		{"{\"a\": tru}", "a", EC_EPARSE, 1, 7, "unexpected character 't'"},
-		{"{\"m\": [[1,0,0,0],[0,1,0,0],[0,0,1,0]]}", "m", EC_EPARSE, 1, 7, "3 rows"},
-		{"{\"m\": [[1,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,1],[0,0,0,1]]}", "m", EC_EPARSE, 1, 48, "more than 4 rows"},
-		{"{\"m\": [[1,0,0,0],[0,1,0,0,5],[0,0,1,0],[0,0,0,1]]}", "m", EC_EPARSE, 1, 18, "more than 4"},
-		{"{\"m\": [[1,0,0,0],[0,1,0],[0,0,1,0],[0,0,0,1]]}", "m", EC_EPARSE, 1, 18, "row 1 has 3"},
-		{"{\"m\": [[1,0,0,0],[0,\"1\",0,0],[0,0,1,0],[0,0,0,1]]}", "m", EC_EPARSE, 1, 21, "element 1 is a string"},
-		{"{\"m\": [1,0,0,0,0,1,0,0,0,0,1,0,0,0,0]}", "m", EC_EPARSE, 1, 7, "15 numbers"},
-		{"{\"m\": [[1,0,0,0], 5]}", "m", EC_EPARSE, 1, 19, "row 1 is a number"},
-		{"{\"m\": {\"a\": 1}}", "m", EC_EPARSE, 1, 7, "an object, expected a 4x4"},
+		{"{\"a\": 1}", "a.b", EC_EPARSE, 0, 0, "'a' is a number, not an object"},
+		{"{\"a\": \"1\"}", "a", EC_EPARSE, 0, 0, "a string, expected a number"},
+		{"{\"a\": NaN}", "a", EC_EPARSE, 1, 7, "invalid token near 'NaN'"},
+		{"{\"a\": 1e999}", "a", EC_EPARSE, 1, 7, "real number overflow"},
+		{"{\"a\": 01}", "a", EC_EPARSE, 1, 7, "invalid token near '0'"},
+		{"{\"a\": 1.}", "a", EC_EPARSE, 1, 7, "invalid token near '1.'"},
+		{"{\"a\": -}", "a", EC_EPARSE, 1, 7, "invalid token near '-'"},
+		{"{\"a\": \"x\\q\"}", "a", EC_EPARSE, 1, 7, "invalid escape"},
+		{"{\"a\": \"\\udc00\"}", "a", EC_EPARSE, 1, 7, "invalid Unicode '\\uDC00'"},
+		{"{\"a\": \"\\ud800x\"}", "a", EC_EPARSE, 1, 7, "invalid Unicode '\\uD800'"},
+		{"{\"a\": \"abc", "a", EC_EPARSE, 1, 7, "premature end of input"},
+		{"{\"a\": \"a\tb\"}", "a", EC_EPARSE, 1, 7, "control character 0x9"},
+		{"{\"a\": [1, 2", "a", EC_EPARSE, 1, 12, "']' expected near end of file"},
+		{"{\"a\" 1}", "a", EC_EPARSE, 1, 6, "':' expected"},
+		{"{1: 2}", "a", EC_EPARSE, 1, 2, "string or '}' expected"},
+		{"[1, 2]", "a", EC_EPARSE, 0, 0, "an array, not an object"},
+		{"", "a", EC_EPARSE, 1, 1, "unexpected token near end of file"},
+		{"{\"a\": tru}", "a", EC_EPARSE, 1, 7, "invalid token near 'tru'"},
+		{"{\"a\":\n  [1,\n   2,, 3]}", "a", EC_EPARSE, 3, 6, "unexpected token near ','"},
+		{"{\"\xc3\xa9\": x}", "a", EC_EPARSE, 1, 8, "invalid token near 'x'"},   /* column in bytes */
+		{"{\"m\": [[1,0,0,0],[0,1,0,0],[0,0,1,0]]}", "m", EC_EPARSE, 0, 0, "3 rows"},
+		{"{\"m\": [[1,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,1],[0,0,0,1]]}", "m", EC_EPARSE, 0, 0, "more than 4 rows"},
+		{"{\"m\": [[1,0,0,0],[0,1,0,0,5],[0,0,1,0],[0,0,0,1]]}", "m", EC_EPARSE, 0, 0, "more than 4"},
+		{"{\"m\": [[1,0,0,0],[0,1,0],[0,0,1,0],[0,0,0,1]]}", "m", EC_EPARSE, 0, 0, "row 1 has 3"},
+		{"{\"m\": [[1,0,0,0],[0,\"1\",0,0],[0,0,1,0],[0,0,0,1]]}", "m", EC_EPARSE, 0, 0, "row 1: element 1 is a string"},
+		{"{\"m\": [1,0,0,0,0,1,0,0,0,0,1,0,0,0,0]}", "m", EC_EPARSE, 0, 0, "15 numbers"},
+		{"{\"m\": [[1,0,0,0], 5]}", "m", EC_EPARSE, 0, 0, "row 1 is a number"},
+		{"{\"m\": {\"a\": 1}}", "m", EC_EPARSE, 0, 0, "an object, expected a 4x4"},
 	};
 	char fmt[512];
 	for (unsigned k = 0; k < sizeof bad / sizeof bad[0]; k++) {
@@ -219,12 +236,22 @@ static void test_reader_errors(void **state)
 		assert_int_equal(((unsigned char *)M)[0], 0x5a);
 	}
 	/* nesting beyond the limit */
-	char deep[200] = "{\"a\":";
-	for (int k = 0; k < JSON_MAX_DEPTH + 1; k++)
-		strcat(deep, "[");
+	char deep[200];
 	struct json_error err;
-	assert_int_equal(json_validate(deep, strlen(deep), &err), EC_EPARSE);
+	for (int levels = JSON_MAX_DEPTH; levels <= JSON_MAX_DEPTH + 1; levels++) {
+		strcpy(deep, "{\"a\":");   /* the object, then levels - 1 arrays */
+		for (int k = 1; k < levels; k++)
+			strcat(deep, "[");
+		for (int k = 1; k < levels; k++)
+			strcat(deep, "]");
+		strcat(deep, "}");
+		int rc = json_validate(deep, strlen(deep), &err);
+		assert_int_equal(rc, levels <= JSON_MAX_DEPTH ? EC_OK : EC_EPARSE);
+	}
 	assert_non_null(strstr(err.msg, "nesting"));
+	deep[strlen(deep) - 1] = 0;   /* and unterminated: a syntax error at the end */
+	assert_int_equal(json_validate(deep, strlen(deep), &err), EC_EPARSE);
+	assert_non_null(strstr(err.msg, "end of file"));
 	/* wrong types and capacities of the other getters */
 	const char *doc = "{\"s\": \"hello\", \"n\": 3, \"arr\": [1, 2, 3], \"mixed\": [1, true]}";
 	char s[6];

@@ -344,9 +344,11 @@ static void test_truth_read(void **state)
 	assert_int_equal(session_truth_read(path, &X, &err), EC_OK);
 	static const struct bad_case bad[] = {
 		{"{\"X\": 1}", EC_ENOTFOUND, 0, "X_marker_from_camera", "no such key"},
-		{"{\n\"X_marker_from_camera\": [[1,0,0,0],[0,1,0,0],[0,0,1,0]]}", EC_EPARSE, 2, "X_marker_from_camera", "3 rows"},
+		/* a value of the wrong shape: the key names it (the parsed tree keeps no lines) */
+		{"{\n\"X_marker_from_camera\": [[1,0,0,0],[0,1,0,0],[0,0,1,0]]}", EC_EPARSE, 0, "X_marker_from_camera", "3 rows"},
 		{"{\"X_marker_from_camera\": [[2,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,1]]}", EC_EPARSE, 0, "X_marker_from_camera", "not a rigid"},
-		{"{\"X_marker_from_camera\": [[1,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,1]],}", EC_EPARSE, 1, "X_marker_from_camera", "string key"},
+		{"{\"X_marker_from_camera\": [[1,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,1]],\n}", EC_EPARSE, 2, "X_marker_from_camera",
+		 "string or '}' expected near '}' (column 1)"},
 	};
 	for (unsigned k = 0; k < sizeof bad / sizeof bad[0]; k++) {
 		write_file(path, bad[k].text);

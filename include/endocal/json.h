@@ -1,12 +1,16 @@
 /*
- * json.h — a small JSON writer and a small JSON reader, enough for result files,
- * `endocal calibrate --json`, `--truth FILE` and the truth files of `endocal synth`.
+ * json.h — endocal's JSON writer and reader (result files, `endocal calibrate --json`,
+ * `--truth FILE`, the truth files of `endocal synth`), a thin layer over jansson
+ * (docs/architecture.md: why jansson).
  *
  * Writer: a struct json_writer writes into a caller buffer or a FILE*. Calls nest
- * objects and arrays; commas are inserted, strings escaped (", \, control characters as
- * \uXXXX; bytes >= 0x80 passed through as UTF-8), numbers written with %.17g (integers
- * with PRId64). The first error is sticky: later calls do nothing, and json_finish
- * returns it. NaN or infinity is never written: it is an error (EC_ENUMERIC).
+ * objects and arrays; the structure is checked (a value in an object needs a key, a
+ * key is written once per object, closes match); json_finish encodes the document in
+ * one go: strings escaped by jansson (", \, control characters as \uXXXX, UTF-8 kept as
+ * it is; a string that is not valid UTF-8 is refused, EC_EARG), reals with %.17g
+ * (integral ones get ".0"), integers exact, members in the order written. The first
+ * error is sticky and on any error nothing is written. NaN or infinity is never
+ * written: it is an error (EC_ENUMERIC).
  *
  *   struct json_writer w; char buf[4096];
  *   json_init_buf(&w, buf, sizeof buf);
@@ -16,12 +20,16 @@
  *   json_end_object(&w);
  *   int rc = json_finish(&w);   // EC_OK, buf NUL-terminated, w.len bytes
  *
- * Reader: functions that take the whole document text, validate all of it (strict
- * RFC 8259 syntax, nesting depth <= JSON_MAX_DEPTH), and return the value of one key
- * of the top-level object. A key may be a path "a.b.c" through nested objects. A key
- * that occurs twice in the same object is an error. Errors name line and column
- * (1-based, in bytes) and the key. Allocation-free except json_read_file's buffer,
- * which the caller owns.
+ * Every json_writer must end with json_finish, which frees what the calls built.
+ *
+ * Reader: functions that take the whole document text, have jansson parse all of it
+ * (strict RFC 8259; a key twice in one object is an error), check nesting depth <=
+ * JSON_MAX_DEPTH, and return the value of one key of the top-level object. A key may be
+ * a path "a.b.c" through nested objects. A syntax error names line and column (1-based,
+ * the column in bytes) and jansson's reason; an error about a value (wrong type, wrong
+ * shape, missing key) names the key, and the row or element (no column: the parsed
+ * tree keeps no positions). Writer and reader allocate (jansson's nodes): used at
+ * start-up, by the CLI and in the calibration worker, never in the daemon's loop.
  */
 #ifndef ENDOCAL_JSON_H
 #define ENDOCAL_JSON_H
@@ -35,15 +43,15 @@
 struct json_writer {
 	char *buf;        /* NULL when writing to f */
 	size_t cap;
-	size_t len;       /* bytes written so far (buffer mode: excluding the NUL) */
+	size_t len;       /* bytes written (buffer mode: excluding the NUL); 0 until json_finish */
 	FILE *f;
 	int status;       /* first error, EC_OK so far */
-	int depth;
-	uint8_t is_object[JSON_MAX_DEPTH];  /* per open level: object (1) or array (0) */
-	uint8_t count[JSON_MAX_DEPTH];      /* per level: 0 before the first member, 1 after */
-	uint8_t have_key;                   /* a key was written and awaits its value */
-	uint8_t done;                       /* a top-level value is complete */
-	int indent;                         /* spaces per level; 0: compact, one line */
+	int depth;        /* open containers */
+	int indent;       /* spaces per level; 0: compact, one line */
+	int done;         /* a top-level value is complete */
+	void *root;       /* json_t *: the document being built (jansson, json.c only) */
+	void *stack[JSON_MAX_DEPTH];   /* json_t *: the open containers, borrowed from root */
+	void *key_iter;   /* the member whose key was written and awaits its value, or NULL */
 };
 
 /* Buffer mode: at most cap - 1 bytes and a NUL (cap >= 1). Overflow: EC_ECAPACITY. */
@@ -62,12 +70,13 @@ void json_begin_array(struct json_writer *w);
 void json_end_array(struct json_writer *w);
 void json_key(struct json_writer *w, const char *key);
 
-/* Values. json_number with a non-finite v sets EC_ENUMERIC (nothing is written). */
-void json_string(struct json_writer *w, const char *s);
+/* Values (json_put_string and json_put_null: jansson owns the names json_string and
+ * json_null). json_number with a non-finite v sets EC_ENUMERIC (nothing is written). */
+void json_put_string(struct json_writer *w, const char *s);
 void json_number(struct json_writer *w, double v);
 void json_int(struct json_writer *w, int64_t v);
 void json_bool(struct json_writer *w, int v);
-void json_null(struct json_writer *w);
+void json_put_null(struct json_writer *w);
 /* n numbers as a flat array (EC_ENUMERIC if any is not finite). */
 void json_number_array(struct json_writer *w, const double *v, size_t n);
 /* 4x4 row-major matrix as [[r0],[r1],[r2],[r3]]. */

@@ -1,22 +1,22 @@
 /*
- * json.c — the small JSON writer and reader of json.h.
+ * json.c — json.h over jansson (Debian's libjansson, docs/architecture.md says why):
+ * jansson parses (RFC 8259, duplicate keys rejected) and encodes (escaping, %.17g
+ * reals); this file keeps what endocal adds around it: the streaming writer API with its
+ * structure checks, typed lookups of dotted keys with shape checks (4x4 matrices), the
+ * nesting limit, and errors in endocal's form (line, column in bytes, key, message).
  *
- * Writer: a state machine over a stack of open levels (object or array, member seen or
- * not), so commas and the key/value alternation are checked, not trusted. Output goes
- * through one emit() that either appends to the caller's buffer (always NUL-terminated)
- * or fwrite()s; the first failure is sticky.
- *
- * Reader: recursive descent over RFC 8259 (numbers -?(0|[1-9][0-9]*)(.[0-9]+)?([eE][+-]?
- * [0-9]+)?, strings with the standard escapes and \uXXXX surrogate pairs, literals).
- * A lookup first validates the whole document, then walks the top-level object's members
- * (and nested objects for a dotted path), so a damaged file is never half-believed.
- * Positions are byte offsets turned into line/column only when an error is reported.
- * Recursion depth is bounded by JSON_MAX_DEPTH.
+ * Writer: each call adds to a jansson tree (a stack of the open containers and, in an
+ * object, the member whose key came last and waits for its value); json_finish checks
+ * the structure, encodes the tree once into the buffer or the FILE and frees it. On any
+ * error nothing is written. Reader: every lookup parses the whole document (so a
+ * damaged file is never half-believed), walks the dotted key, checks the type, frees.
+ * Both allocate (jansson's nodes): start-up, CLI and the calibration worker only, never
+ * the daemon's loop.
  */
 #include "endocal/json.h"
 
 #include <errno.h>
-#include <inttypes.h>
+#include <jansson.h>
 #include <math.h>
 #include <stdarg.h>
 #include <stdlib.h>
@@ -25,6 +25,12 @@
 #include "endocal/ec.h"
 
 /* ------------------------------------------------------------------ writer */
+
+static void fail_w(struct json_writer *w, int code)
+{
+	if (w->status == EC_OK)
+		w->status = code;
+}
 
 void json_init_buf(struct json_writer *w, char *buf, size_t cap)
 {
@@ -48,146 +54,80 @@ void json_init_file(struct json_writer *w, FILE *f)
 void json_set_indent(struct json_writer *w, int indent)
 {
 	if (indent < 0 || indent > 8) {
-		if (w->status == EC_OK)
-			w->status = EC_EARG;
+		fail_w(w, EC_EARG);
 		return;
 	}
 	w->indent = indent;
 }
 
-static void emit(struct json_writer *w, const char *s, size_t n)
+/* Places v (a new reference, may be NULL when jansson refused to make it) where the
+ * structure says: the top level, the end of the open array, or the member of the key. */
+static void add(struct json_writer *w, json_t *v, int code_if_null)
 {
-	if (w->status != EC_OK || !n)
+	if (w->status != EC_OK) {
+		json_decref(v);
 		return;
-	if (w->buf) {
-		if (n >= w->cap - w->len) {   /* room for the NUL too */
-			w->status = EC_ECAPACITY;
-			return;
-		}
-		memcpy(w->buf + w->len, s, n);
-		w->len += n;
-		w->buf[w->len] = 0;
-	} else {
-		if (fwrite(s, 1, n, w->f) != n) {
-			w->status = EC_ESYS;
-			return;
-		}
-		w->len += n;
 	}
-}
-
-static void emit_str(struct json_writer *w, const char *s) { emit(w, s, strlen(s)); }
-
-static void newline_indent(struct json_writer *w)
-{
-	if (!w->indent)
+	if (!v) {
+		fail_w(w, code_if_null);
 		return;
-	emit(w, "\n", 1);
-	for (int k = 0; k < w->depth * w->indent; k++)
-		emit(w, " ", 1);
-}
-
-static void set_state_error(struct json_writer *w)
-{
-	if (w->status == EC_OK)
-		w->status = EC_ESTATE;
-}
-
-/* Checks that a value may come now and writes the separator before it. */
-static int before_value(struct json_writer *w)
-{
-	if (w->status != EC_OK)
-		return 0;
+	}
 	if (w->depth == 0) {
-		if (w->done) {
-			set_state_error(w);
-			return 0;
+		if (w->done) {   /* a second top-level value */
+			json_decref(v);
+			fail_w(w, EC_ESTATE);
+			return;
 		}
-		return 1;
-	}
-	int lvl = w->depth - 1;
-	if (w->is_object[lvl]) {
-		if (!w->have_key) {
-			set_state_error(w);
-			return 0;
-		}
-		w->have_key = 0;
-		return 1;
-	}
-	if (w->count[lvl])
-		emit(w, ",", 1);
-	newline_indent(w);
-	return w->status == EC_OK;
-}
-
-static void after_value(struct json_writer *w)
-{
-	if (w->depth == 0)
+		w->root = v;
 		w->done = 1;
-	else
-		w->count[w->depth - 1] = 1;
-}
-
-static void write_escaped(struct json_writer *w, const char *s)
-{
-	emit(w, "\"", 1);
-	const char *run = s;
-	for (; *s; s++) {
-		unsigned char c = (unsigned char)*s;
-		const char *esc = NULL;
-		char u[8];
-		switch (c) {
-		case '"': esc = "\\\""; break;
-		case '\\': esc = "\\\\"; break;
-		case '\b': esc = "\\b"; break;
-		case '\f': esc = "\\f"; break;
-		case '\n': esc = "\\n"; break;
-		case '\r': esc = "\\r"; break;
-		case '\t': esc = "\\t"; break;
-		default:
-			if (c < 0x20) {
-				snprintf(u, sizeof u, "\\u%04x", c);
-				esc = u;
-			}
-		}
-		if (esc) {
-			emit(w, run, (size_t)(s - run));
-			emit_str(w, esc);
-			run = s + 1;
-		}
+		return;
 	}
-	emit(w, run, (size_t)(s - run));
-	emit(w, "\"", 1);
+	json_t *top = w->stack[w->depth - 1];
+	if (json_is_array(top)) {
+		if (json_array_append_new(top, v) != 0)
+			fail_w(w, EC_ESYS);
+		return;
+	}
+	if (!w->key_iter) {   /* a value in an object without a key */
+		json_decref(v);
+		fail_w(w, EC_ESTATE);
+		return;
+	}
+	if (json_object_iter_set_new(top, w->key_iter, v) != 0)
+		fail_w(w, EC_ESYS);
+	w->key_iter = NULL;
 }
 
 static void begin(struct json_writer *w, int is_object)
 {
-	if (!before_value(w))
+	if (w->status != EC_OK)
 		return;
 	if (w->depth >= JSON_MAX_DEPTH) {
-		set_state_error(w);
+		fail_w(w, EC_ESTATE);
 		return;
 	}
-	emit(w, is_object ? "{" : "[", 1);
-	w->is_object[w->depth] = (uint8_t)is_object;
-	w->count[w->depth] = 0;
-	w->depth++;
+	json_t *c = is_object ? json_object() : json_array();
+	add(w, json_incref(c), EC_ESYS);   /* the parent (or root) holds one reference ... */
+	if (w->status != EC_OK) {
+		json_decref(c);
+		return;
+	}
+	w->stack[w->depth++] = c;   /* ... the stack borrows the other until the close */
+	json_decref(c);
+	w->done = 0;
 }
 
 static void end(struct json_writer *w, int is_object)
 {
 	if (w->status != EC_OK)
 		return;
-	if (w->depth == 0 || w->is_object[w->depth - 1] != is_object || w->have_key) {
-		set_state_error(w);
+	if (w->depth == 0 || (json_is_object((json_t *)w->stack[w->depth - 1]) != is_object) || w->key_iter) {
+		fail_w(w, EC_ESTATE);   /* nothing open, the wrong close, or a key without value */
 		return;
 	}
-	int had = w->count[w->depth - 1];
 	w->depth--;
-	if (had)
-		newline_indent(w);
-	emit(w, is_object ? "}" : "]", 1);
-	after_value(w);
+	if (w->depth == 0)
+		w->done = 1;
 }
 
 void json_begin_object(struct json_writer *w) { begin(w, 1); }
@@ -199,106 +139,54 @@ void json_key(struct json_writer *w, const char *key)
 {
 	if (w->status != EC_OK)
 		return;
-	if (!key || w->depth == 0 || !w->is_object[w->depth - 1] || w->have_key) {
-		set_state_error(w);
+	if (!key) {
+		fail_w(w, EC_EARG);
 		return;
 	}
-	if (w->count[w->depth - 1])
-		emit(w, ",", 1);
-	newline_indent(w);
-	write_escaped(w, key);
-	emit_str(w, w->indent ? ": " : ":");
-	w->count[w->depth - 1] = 1;
-	w->have_key = 1;
+	json_t *top = w->depth ? w->stack[w->depth - 1] : NULL;
+	/* outside an object, a key after a key, or a key written twice */
+	if (!json_is_object(top) || w->key_iter || json_object_get(top, key)) {
+		fail_w(w, EC_ESTATE);
+		return;
+	}
+	/* the member exists from now on (null) and gets its value from the next call */
+	if (json_object_set_new(top, key, json_null()) != 0) {
+		fail_w(w, EC_EARG);   /* jansson refuses keys that are not UTF-8 */
+		return;
+	}
+	w->key_iter = json_object_iter_at(top, key);
 }
 
-void json_string(struct json_writer *w, const char *s)
-{
-	if (!s) {
-		set_state_error(w);
-		return;
-	}
-	if (!before_value(w))
-		return;
-	write_escaped(w, s);
-	after_value(w);
-}
+/* a string that is not UTF-8 is refused by jansson: the caller's data, EC_EARG */
+void json_put_string(struct json_writer *w, const char *s) { add(w, s ? json_string(s) : NULL, EC_EARG); }
 
 void json_number(struct json_writer *w, double v)
 {
-	if (w->status != EC_OK)
-		return;
-	if (!isfinite(v)) {
-		w->status = EC_ENUMERIC;   /* JSON has no NaN: refuse rather than write garbage */
-		return;
-	}
-	if (!before_value(w))
-		return;
-	char b[40];
-	int n = snprintf(b, sizeof b, "%.17g", v);
-	emit(w, b, (size_t)n);
-	after_value(w);
+	add(w, isfinite(v) ? json_real(v) : NULL, isfinite(v) ? EC_ESYS : EC_ENUMERIC);
 }
 
-void json_int(struct json_writer *w, int64_t v)
-{
-	if (!before_value(w))
-		return;
-	char b[32];
-	int n = snprintf(b, sizeof b, "%" PRId64, v);
-	emit(w, b, (size_t)n);
-	after_value(w);
-}
-
-void json_bool(struct json_writer *w, int v)
-{
-	if (!before_value(w))
-		return;
-	emit_str(w, v ? "true" : "false");
-	after_value(w);
-}
-
-void json_null(struct json_writer *w)
-{
-	if (!before_value(w))
-		return;
-	emit_str(w, "null");
-	after_value(w);
-}
+void json_int(struct json_writer *w, int64_t v) { add(w, json_integer((json_int_t)v), EC_ESYS); }
+void json_bool(struct json_writer *w, int v) { add(w, json_boolean(v), EC_ESYS); }
+void json_put_null(struct json_writer *w) { add(w, json_null(), EC_ESYS); }
 
 void json_number_array(struct json_writer *w, const double *v, size_t n)
 {
-	if (w->status != EC_OK)
-		return;
-	if (!v && n) {
-		set_state_error(w);
-		return;
-	}
 	for (size_t k = 0; k < n; k++)
 		if (!isfinite(v[k])) {
-			w->status = EC_ENUMERIC;
+			fail_w(w, EC_ENUMERIC);
 			return;
 		}
-	int saved = w->indent;
 	json_begin_array(w);
-	w->indent = 0;   /* short arrays stay on one line */
 	for (size_t k = 0; k < n; k++)
 		json_number(w, v[k]);
 	json_end_array(w);
-	w->indent = saved;
 }
 
 void json_mat4(struct json_writer *w, const double M[16])
 {
-	if (w->status != EC_OK)
-		return;
-	if (!M) {
-		set_state_error(w);
-		return;
-	}
 	for (int k = 0; k < 16; k++)
 		if (!isfinite(M[k])) {
-			w->status = EC_ENUMERIC;
+			fail_w(w, EC_ENUMERIC);
 			return;
 		}
 	json_begin_array(w);
@@ -322,7 +210,7 @@ void json_kv_int(struct json_writer *w, const char *key, int64_t v)
 void json_kv_string(struct json_writer *w, const char *key, const char *s)
 {
 	json_key(w, key);
-	json_string(w, s);
+	json_put_string(w, s);
 }
 
 void json_kv_bool(struct json_writer *w, const char *key, int v)
@@ -341,29 +229,32 @@ int json_finish(struct json_writer *w)
 {
 	if (!w)
 		return EC_EARG;
-	if (w->status != EC_OK)
-		return w->status;
-	if (w->depth != 0 || !w->done || w->have_key) {
-		w->status = EC_ESTATE;
-		return w->status;
-	}
-	if (w->f) {
-		emit(w, "\n", 1);
-		if (w->status == EC_OK && fflush(w->f) != 0)
+	if (w->status == EC_OK && (w->depth != 0 || !w->done))
+		w->status = EC_ESTATE;   /* still open, or nothing written */
+	size_t flags = JSON_ENCODE_ANY | JSON_REAL_PRECISION(17) | (w->indent ? JSON_INDENT(w->indent) : JSON_COMPACT);
+	if (w->status == EC_OK && w->buf) {
+		size_t need = json_dumpb(w->root, NULL, 0, flags);
+		if (need == 0 || need >= w->cap) {   /* room for the NUL too */
+			w->status = need == 0 ? EC_ESYS : EC_ECAPACITY;
+		} else {
+			json_dumpb(w->root, w->buf, need, flags);
+			w->buf[need] = 0;
+			w->len = need;
+		}
+	} else if (w->status == EC_OK) {
+		if (json_dumpf(w->root, w->f, flags) != 0 || fputc('\n', w->f) == EOF || fflush(w->f) != 0)
 			w->status = EC_ESYS;
+		else
+			w->len = json_dumpb(w->root, NULL, 0, flags) + 1;
 	}
+	json_decref(w->root);
+	w->root = NULL;
+	w->depth = 0;
+	w->key_iter = NULL;
 	return w->status;
 }
 
 /* ------------------------------------------------------------------ reader */
-
-struct rd {
-	const char *s;
-	size_t len, pos;
-	int depth;
-	struct json_error *err;
-	const char *key;   /* for messages */
-};
 
 static void copy_str(char *dst, size_t cap, const char *src)
 {
@@ -383,22 +274,13 @@ static void err_clear(struct json_error *err, const char *key)
 	copy_str(err->key, sizeof err->key, key);
 }
 
-static int rd_fail(struct rd *r, size_t at, int code, const char *fmt, ...) __attribute__((format(printf, 4, 5)));
-static int rd_fail(struct rd *r, size_t at, int code, const char *fmt, ...)
+static int fail_r(struct json_error *e, const char *key, int code, const char *fmt, ...)
+	__attribute__((format(printf, 4, 5)));
+static int fail_r(struct json_error *e, const char *key, int code, const char *fmt, ...)
 {
-	struct json_error *e = r->err;
 	if (!e)
 		return code;
-	if (at != (size_t)-1) {
-		uint32_t line = 1;
-		size_t bol = 0;
-		for (size_t k = 0; k < at && k < r->len; k++)
-			if (r->s[k] == '\n')
-				line++, bol = k + 1;
-		e->line = line;
-		e->column = (uint32_t)(at - bol + 1);
-	}
-	copy_str(e->key, sizeof e->key, r->key);
+	copy_str(e->key, sizeof e->key, key);
 	va_list ap;
 	va_start(ap, fmt);
 	vsnprintf(e->msg, sizeof e->msg, fmt, ap);
@@ -406,283 +288,69 @@ static int rd_fail(struct rd *r, size_t at, int code, const char *fmt, ...)
 	return code;
 }
 
-char *json_error_format(const struct json_error *err, char *buf, size_t cap)
+/* jansson reports the line and the byte offset of the place it stopped; the column is
+ * counted in bytes from that line's start, as json.h promises */
+static void place(struct json_error *e, const char *text, size_t len, const json_error_t *je)
 {
-	if (!buf || !cap)
-		return buf;
-	buf[0] = 0;
-	if (!err)
-		return buf;
-	size_t n = 0;
-#define PUT(...)                                                          \
-	do {                                                              \
-		if (n < cap) {                                            \
-			int k_ = snprintf(buf + n, cap - n, __VA_ARGS__); \
-			n = k_ < 0 ? cap : n + (size_t)k_;                \
-		}                                                         \
-	} while (0)
-	if (err->line)
-		PUT("line %u, column %u: ", (unsigned)err->line, (unsigned)err->column);
-	if (err->key[0])
-		PUT("key '%s': ", err->key);
-	PUT("%s", err->msg);
-#undef PUT
-	return buf;
-}
-
-static void skip_ws(struct rd *r)
-{
-	while (r->pos < r->len) {
-		char c = r->s[r->pos];
-		if (c != ' ' && c != '\t' && c != '\n' && c != '\r')
-			break;
-		r->pos++;
+	if (!e || je->line < 1)
+		return;
+	size_t at = je->position > 0 ? (size_t)je->position : 0, bol = 0;
+	if (at > len)
+		at = len;
+	/* jansson stops after the token it names ("... near 'tok'"): point at its start */
+	const char *near = strstr(je->text, " near '");
+	if (near) {
+		const char *tok = near + 7, *q = strrchr(tok, '\'');
+		size_t n = q && q > tok ? (size_t)(q - tok) : 0;
+		if (n && n <= at && !memcmp(text + at - n, tok, n))
+			at -= n;
 	}
+	for (size_t k = 0; k < at; k++)
+		if (text[k] == '\n')
+			bol = k + 1;
+	e->line = (uint32_t)je->line;
+	e->column = (uint32_t)(at - bol + 1);
 }
 
-static int hexval(char c)
+/* 1 when containers nest more than limit deep below and including v */
+static int deeper_than(const json_t *v, int limit)
 {
-	if (c >= '0' && c <= '9')
-		return c - '0';
-	if (c >= 'a' && c <= 'f')
-		return c - 'a' + 10;
-	if (c >= 'A' && c <= 'F')
-		return c - 'A' + 10;
-	return -1;
-}
-
-static int read_u4(struct rd *r, size_t at, unsigned *u)
-{
-	if (at + 4 > r->len)
-		return -1;
-	unsigned v = 0;
-	for (int k = 0; k < 4; k++) {
-		int h = hexval(r->s[at + k]);
-		if (h < 0)
-			return -1;
-		v = v * 16 + (unsigned)h;
+	if (!json_is_array(v) && !json_is_object(v))
+		return 0;
+	if (limit <= 0)
+		return 1;
+	if (json_is_array(v)) {
+		for (size_t k = 0; k < json_array_size(v); k++)
+			if (deeper_than(json_array_get(v, k), limit - 1))
+				return 1;
+	} else if (json_is_object(v)) {
+		const char *k;
+		json_t *m;
+		json_object_foreach((json_t *)v, k, m)
+			if (deeper_than(m, limit - 1))
+				return 1;
 	}
-	*u = v;
 	return 0;
 }
 
-/* Appends one byte to out (if given); counts the length anyway. */
-static void put_byte(char *out, size_t cap, size_t *n, char c)
+/* The whole document, parsed and checked; NULL with the error filled. */
+static json_t *load(const char *text, size_t len, const char *key, struct json_error *err, int *rc)
 {
-	if (out && *n + 1 < cap)
-		out[*n] = c;
-	(*n)++;
-}
-
-/* String at r->pos (which is '"'). Unescaped into out[cap] when out != NULL; *n gets the
- * unescaped length (may exceed cap - 1: the caller checks). */
-static int parse_string(struct rd *r, char *out, size_t cap, size_t *n_out)
-{
-	size_t start = r->pos, n = 0;
-	r->pos++;
-	for (;;) {
-		if (r->pos >= r->len)
-			return rd_fail(r, start, EC_EPARSE, "unterminated string");
-		unsigned char c = (unsigned char)r->s[r->pos];
-		if (c == '"') {
-			r->pos++;
-			break;
-		}
-		if (c < 0x20)
-			return rd_fail(r, r->pos, EC_EPARSE, "control character in a string (must be escaped)");
-		if (c != '\\') {
-			put_byte(out, cap, &n, (char)c);
-			r->pos++;
-			continue;
-		}
-		size_t esc = r->pos;
-		if (r->pos + 1 >= r->len)
-			return rd_fail(r, esc, EC_EPARSE, "unterminated string");
-		char e = r->s[r->pos + 1];
-		r->pos += 2;
-		switch (e) {
-		case '"': put_byte(out, cap, &n, '"'); break;
-		case '\\': put_byte(out, cap, &n, '\\'); break;
-		case '/': put_byte(out, cap, &n, '/'); break;
-		case 'b': put_byte(out, cap, &n, '\b'); break;
-		case 'f': put_byte(out, cap, &n, '\f'); break;
-		case 'n': put_byte(out, cap, &n, '\n'); break;
-		case 'r': put_byte(out, cap, &n, '\r'); break;
-		case 't': put_byte(out, cap, &n, '\t'); break;
-		case 'u': {
-			unsigned u, lo;
-			if (read_u4(r, r->pos, &u))
-				return rd_fail(r, esc, EC_EPARSE, "bad \\u escape (4 hex digits needed)");
-			r->pos += 4;
-			if (u >= 0xdc00 && u <= 0xdfff)
-				return rd_fail(r, esc, EC_EPARSE, "lone low surrogate in \\u escape");
-			if (u >= 0xd800 && u <= 0xdbff) {
-				if (r->pos + 6 > r->len || r->s[r->pos] != '\\' || r->s[r->pos + 1] != 'u' ||
-				    read_u4(r, r->pos + 2, &lo) || lo < 0xdc00 || lo > 0xdfff)
-					return rd_fail(r, esc, EC_EPARSE, "high surrogate not followed by a low one");
-				r->pos += 6;
-				u = 0x10000 + ((u - 0xd800) << 10) + (lo - 0xdc00);
-			}
-			if (u < 0x80) {
-				put_byte(out, cap, &n, (char)u);
-			} else if (u < 0x800) {
-				put_byte(out, cap, &n, (char)(0xc0 | (u >> 6)));
-				put_byte(out, cap, &n, (char)(0x80 | (u & 0x3f)));
-			} else if (u < 0x10000) {
-				put_byte(out, cap, &n, (char)(0xe0 | (u >> 12)));
-				put_byte(out, cap, &n, (char)(0x80 | ((u >> 6) & 0x3f)));
-				put_byte(out, cap, &n, (char)(0x80 | (u & 0x3f)));
-			} else {
-				put_byte(out, cap, &n, (char)(0xf0 | (u >> 18)));
-				put_byte(out, cap, &n, (char)(0x80 | ((u >> 12) & 0x3f)));
-				put_byte(out, cap, &n, (char)(0x80 | ((u >> 6) & 0x3f)));
-				put_byte(out, cap, &n, (char)(0x80 | (u & 0x3f)));
-			}
-			break;
-		}
-		default:
-			return rd_fail(r, esc, EC_EPARSE, "unknown escape '\\%c'", e >= 0x20 && e < 0x7f ? e : '?');
-		}
+	json_error_t je;
+	json_t *root = json_loadb(text, len, JSON_REJECT_DUPLICATES | JSON_DECODE_ANY, &je);
+	if (!root) {
+		place(err, text, len, &je);
+		*rc = fail_r(err, key, EC_EPARSE, "%s", je.text);
+		return NULL;
 	}
-	if (out && cap)
-		out[n < cap ? n : cap - 1] = 0;
-	*n_out = n;
-	return EC_OK;
-}
-
-static int is_digit(char c) { return c >= '0' && c <= '9'; }
-
-static int parse_number(struct rd *r, double *v)
-{
-	size_t a = r->pos, k = a;
-	const char *s = r->s;
-	if (k < r->len && s[k] == '-')
-		k++;
-	if (k < r->len && s[k] == '0') {
-		k++;
-	} else if (k < r->len && is_digit(s[k]) ) {
-		while (k < r->len && is_digit(s[k]))
-			k++;
-	} else {
-		return rd_fail(r, a, EC_EPARSE, "bad number");
+	/* containers nest JSON_MAX_DEPTH deep at most (a container is one level) */
+	if (deeper_than(root, JSON_MAX_DEPTH)) {
+		json_decref(root);
+		*rc = fail_r(err, key, EC_EPARSE, "nesting deeper than %d levels", JSON_MAX_DEPTH);
+		return NULL;
 	}
-	if (k < r->len && s[k] == '.') {
-		k++;
-		if (!(k < r->len && is_digit(s[k])))
-			return rd_fail(r, a, EC_EPARSE, "bad number: digits needed after '.'");
-		while (k < r->len && is_digit(s[k]))
-			k++;
-	}
-	if (k < r->len && (s[k] == 'e' || s[k] == 'E')) {
-		k++;
-		if (k < r->len && (s[k] == '+' || s[k] == '-'))
-			k++;
-		if (!(k < r->len && is_digit(s[k])))
-			return rd_fail(r, a, EC_EPARSE, "bad number: digits needed in the exponent");
-		while (k < r->len && is_digit(s[k]))
-			k++;
-	}
-	if (k - a >= 400)
-		return rd_fail(r, a, EC_EPARSE, "number too long");
-	char buf[400];
-	memcpy(buf, s + a, k - a);
-	buf[k - a] = 0;
-	double x = strtod(buf, NULL);
-	if (!isfinite(x))
-		return rd_fail(r, a, EC_EPARSE, "number out of range of a double");
-	r->pos = k;
-	if (v)
-		*v = x;
-	return EC_OK;
-}
-
-static int parse_value(struct rd *r);
-
-static int parse_container(struct rd *r, int is_object)
-{
-	size_t start = r->pos;
-	if (r->depth >= JSON_MAX_DEPTH)
-		return rd_fail(r, start, EC_EPARSE, "nesting deeper than %d levels", JSON_MAX_DEPTH);
-	r->depth++;
-	r->pos++;
-	skip_ws(r);
-	char close = is_object ? '}' : ']';
-	if (r->pos < r->len && r->s[r->pos] == close) {
-		r->pos++;
-		r->depth--;
-		return EC_OK;
-	}
-	for (;;) {
-		int rc;
-		if (is_object) {
-			if (r->pos >= r->len || r->s[r->pos] != '"')
-				return rd_fail(r, r->pos, EC_EPARSE, "expected a string key");
-			size_t n;
-			if ((rc = parse_string(r, NULL, 0, &n)) != EC_OK)
-				return rc;
-			skip_ws(r);
-			if (r->pos >= r->len || r->s[r->pos] != ':')
-				return rd_fail(r, r->pos, EC_EPARSE, "expected ':' after a key");
-			r->pos++;
-		}
-		if ((rc = parse_value(r)) != EC_OK)
-			return rc;
-		skip_ws(r);
-		if (r->pos < r->len && r->s[r->pos] == ',') {
-			r->pos++;
-			skip_ws(r);
-			continue;
-		}
-		if (r->pos < r->len && r->s[r->pos] == close) {
-			r->pos++;
-			r->depth--;
-			return EC_OK;
-		}
-		if (r->pos >= r->len)
-			return rd_fail(r, start, EC_EPARSE, "unterminated %s", is_object ? "object" : "array");
-		return rd_fail(r, r->pos, EC_EPARSE, "expected ',' or '%c'", close);
-	}
-}
-
-/* Skips (validates) one value starting at or after r->pos (leading blanks skipped). */
-static int parse_value(struct rd *r)
-{
-	skip_ws(r);
-	if (r->pos >= r->len)
-		return rd_fail(r, r->pos, EC_EPARSE, "unexpected end of text (a value is needed)");
-	char c = r->s[r->pos];
-	size_t n;
-	switch (c) {
-	case '{': return parse_container(r, 1);
-	case '[': return parse_container(r, 0);
-	case '"': return parse_string(r, NULL, 0, &n);
-	case 't':
-	case 'f':
-	case 'n': {
-		const char *lit = c == 't' ? "true" : c == 'f' ? "false" : "null";
-		size_t l = strlen(lit);
-		if (r->len - r->pos >= l && !memcmp(r->s + r->pos, lit, l)) {
-			r->pos += l;
-			return EC_OK;
-		}
-		break;
-	}
-	default:
-		if (c == '-' || is_digit(c))
-			return parse_number(r, NULL);
-	}
-	return rd_fail(r, r->pos, EC_EPARSE, "unexpected character '%c'", c >= 0x20 && c < 0x7f ? c : '?');
-}
-
-static int validate_doc(struct rd *r)
-{
-	int rc = parse_value(r);
-	if (rc != EC_OK)
-		return rc;
-	skip_ws(r);
-	if (r->pos != r->len)
-		return rd_fail(r, r->pos, EC_EPARSE, "text after the end of the document");
-	return EC_OK;
+	*rc = EC_OK;
+	return root;
 }
 
 int json_validate(const char *text, size_t len, struct json_error *err)
@@ -690,240 +358,209 @@ int json_validate(const char *text, size_t len, struct json_error *err)
 	err_clear(err, "");
 	if (!text)
 		return EC_EARG;
-	struct rd r = {text, len, 0, 0, err, ""};
-	return validate_doc(&r);
+	int rc;
+	json_decref(load(text, len, "", err, &rc));
+	return rc;
 }
 
-static const char *type_name(char c)
+static const char *type_name(const json_t *v)
 {
-	switch (c) {
-	case '{': return "an object";
-	case '[': return "an array";
-	case '"': return "a string";
-	case 't':
-	case 'f': return "a boolean";
-	case 'n': return "null";
-	default: return "a number";
+	switch (json_typeof(v)) {
+	case JSON_OBJECT: return "an object";
+	case JSON_ARRAY: return "an array";
+	case JSON_STRING: return "a string";
+	case JSON_INTEGER:
+	case JSON_REAL: return "a number";
+	case JSON_TRUE:
+	case JSON_FALSE: return "a boolean";
+	default: return "null";
 	}
 }
 
-/* Validates the document and finds the value of the (dotted) key; *at = its offset. */
-static int find_key(struct rd *r, const char *key, size_t *at)
+/* The value at the dotted key (borrowed from root), or NULL with the error. */
+static const json_t *find(const json_t *root, const char *key, struct json_error *err, int *rc)
 {
-	int rc = validate_doc(r);
-	if (rc != EC_OK)
-		return rc;
-	r->pos = 0;
-	r->depth = 0;
-	skip_ws(r);
-	const char *comp = key;
-	for (;;) {
-		const char *dot = strchr(comp, '.');
-		size_t clen = dot ? (size_t)(dot - comp) : strlen(comp);
-		if (r->s[r->pos] != '{')
-			return rd_fail(r, r->pos, EC_EPARSE, "%s is %s, not an object",
-				       comp == key ? "the document" : "the parent of the key", type_name(r->s[r->pos]));
-		r->pos++;
-		size_t found = (size_t)-1;
-		skip_ws(r);
-		while (r->s[r->pos] != '}') {
-			char name[256];
-			size_t n, kpos = r->pos;
-			parse_string(r, name, sizeof name, &n);   /* validated above */
-			if (n == clen && n < sizeof name && !memcmp(name, comp, clen)) {
-				if (found != (size_t)-1)
-					return rd_fail(r, kpos, EC_EPARSE, "duplicate key");
-				skip_ws(r);
-				r->pos++;   /* ':' */
-				skip_ws(r);
-				found = r->pos;
-			} else {
-				skip_ws(r);
-				r->pos++;
-			}
-			parse_value(r);
-			skip_ws(r);
-			if (r->s[r->pos] == ',') {
-				r->pos++;
-				skip_ws(r);
-			}
-		}
-		if (found == (size_t)-1)
-			return rd_fail(r, (size_t)-1, EC_ENOTFOUND, "no such key");
-		r->pos = found;
-		if (!dot) {
-			*at = found;
-			return EC_OK;
-		}
-		comp = dot + 1;
+	if (!json_is_object(root)) {
+		*rc = fail_r(err, key, EC_EPARSE, "the document is %s, not an object", type_name(root));
+		return NULL;
 	}
+	const json_t *v = root;
+	char part[96];
+	for (const char *p = key;;) {
+		const char *dot = strchr(p, '.');
+		size_t n = dot ? (size_t)(dot - p) : strlen(p);
+		if (n == 0 || n >= sizeof part) {
+			*rc = fail_r(err, key, EC_EARG, "empty or too long part in the key");
+			return NULL;
+		}
+		memcpy(part, p, n);
+		part[n] = 0;
+		if (!json_is_object(v)) {
+			*rc = fail_r(err, key, EC_EPARSE, "'%.*s' is %s, not an object", (int)(p - key - 1), key,
+				     type_name(v));
+			return NULL;
+		}
+		v = json_object_get(v, part);
+		if (!v) {
+			*rc = fail_r(err, key, EC_ENOTFOUND, "no such key");
+			return NULL;
+		}
+		if (!dot)
+			break;
+		p = dot + 1;
+	}
+	*rc = EC_OK;
+	return v;
 }
 
-static int lookup(struct rd *r, const char *text, size_t len, const char *key, struct json_error *err, size_t *at)
+/* load + find for the getters: root to decref, value borrowed from it */
+static const json_t *lookup(const char *text, size_t len, const char *key, struct json_error *err, json_t **root,
+			    int *rc)
 {
 	err_clear(err, key);
-	r->s = text;
-	r->len = len;
-	r->pos = 0;
-	r->depth = 0;
-	r->err = err;
-	r->key = key ? key : "";
-	if (!text || !key || !key[0])
-		return EC_EARG;
-	return find_key(r, key, at);
+	*root = NULL;
+	if (!text || !key || !*key) {
+		*rc = EC_EARG;
+		return NULL;
+	}
+	*root = load(text, len, key, err, rc);
+	return *root ? find(*root, key, err, rc) : NULL;
 }
 
 int json_get_number(const char *text, size_t len, const char *key, double *out, struct json_error *err)
 {
-	struct rd r;
-	size_t at;
 	if (!out)
 		return EC_EARG;
-	int rc = lookup(&r, text, len, key, err, &at);
-	if (rc != EC_OK)
-		return rc;
-	char c = text[at];
-	if (c != '-' && !is_digit(c))
-		return rd_fail(&r, at, EC_EPARSE, "value is %s, expected a number", type_name(c));
-	double v;
-	parse_number(&r, &v);
-	*out = v;
-	return EC_OK;
+	json_t *root;
+	int rc;
+	const json_t *v = lookup(text, len, key, err, &root, &rc);
+	if (v && !json_is_number(v))
+		rc = fail_r(err, key, EC_EPARSE, "the value is %s, expected a number", type_name(v));
+	else if (v)
+		*out = json_number_value(v);
+	json_decref(root);
+	return rc;
 }
 
-int json_get_string(const char *text, size_t len, const char *key, char *out, size_t cap,
-		    struct json_error *err)
+int json_get_string(const char *text, size_t len, const char *key, char *out, size_t cap, struct json_error *err)
 {
-	struct rd r;
-	size_t at, n;
 	if (!out || !cap)
 		return EC_EARG;
-	int rc = lookup(&r, text, len, key, err, &at);
-	if (rc != EC_OK)
-		return rc;
-	if (text[at] != '"')
-		return rd_fail(&r, at, EC_EPARSE, "value is %s, expected a string", type_name(text[at]));
-	parse_string(&r, NULL, 0, &n);
-	if (n >= cap)
-		return rd_fail(&r, at, EC_ECAPACITY, "string of %zu bytes does not fit in %zu", n, cap - 1);
-	r.pos = at;
-	parse_string(&r, out, cap, &n);
-	return EC_OK;
+	json_t *root;
+	int rc;
+	const json_t *v = lookup(text, len, key, err, &root, &rc);
+	if (v && !json_is_string(v)) {
+		rc = fail_r(err, key, EC_EPARSE, "the value is %s, expected a string", type_name(v));
+	} else if (v && json_string_length(v) >= cap) {
+		rc = fail_r(err, key, EC_ECAPACITY, "string of %zu bytes, at most %zu fit", json_string_length(v), cap - 1);
+	} else if (v) {
+		memcpy(out, json_string_value(v), json_string_length(v) + 1);
+	}
+	json_decref(root);
+	return rc;
 }
 
-/* Flat array of numbers at r->pos into v[cap]; *n = count. */
-static int read_num_array(struct rd *r, double *v, size_t cap, size_t *n, int want_exact)
+/* n numbers of array a into v (cap), "element k is ..." when one is not a number */
+static int numbers(const json_t *a, double *v, size_t cap, const char *what, const char *key, struct json_error *err)
 {
-	size_t start = r->pos, k = 0;
-	r->pos++;
-	skip_ws(r);
-	while (r->s[r->pos] != ']') {
-		char c = r->s[r->pos];
-		if (c != '-' && !is_digit(c))
-			return rd_fail(r, r->pos, EC_EPARSE, "array element %zu is %s, expected a number", k,
-				       type_name(c));
-		if (k >= cap)
-			return rd_fail(r, start, want_exact ? EC_EPARSE : EC_ECAPACITY,
-				       "array has more than %zu numbers", cap);
-		parse_number(r, &v[k++]);
-		skip_ws(r);
-		if (r->s[r->pos] == ',') {
-			r->pos++;
-			skip_ws(r);
-		}
+	size_t n = json_array_size(a);
+	if (n > cap)
+		return fail_r(err, key, EC_ECAPACITY, "%s has %zu elements, at most %zu fit", what, n, cap);
+	for (size_t k = 0; k < n; k++) {
+		const json_t *e = json_array_get(a, k);
+		if (!json_is_number(e))
+			return fail_r(err, key, EC_EPARSE, "%s: element %zu is %s, expected a number", what, k, type_name(e));
+		v[k] = json_number_value(e);
 	}
-	r->pos++;
-	*n = k;
 	return EC_OK;
 }
 
 int json_get_number_array(const char *text, size_t len, const char *key, double *out, size_t cap, size_t *n,
 			  struct json_error *err)
 {
-	struct rd r;
-	size_t at, k;
 	if (!out || !n)
 		return EC_EARG;
-	int rc = lookup(&r, text, len, key, err, &at);
-	if (rc != EC_OK)
-		return rc;
-	if (text[at] != '[')
-		return rd_fail(&r, at, EC_EPARSE, "value is %s, expected an array of numbers", type_name(text[at]));
-	/* first pass: count and check the types, so out stays untouched on failure */
-	struct rd r2 = r;
-	r2.pos = at + 1;
-	skip_ws(&r2);
-	size_t cnt = 0;
-	while (r2.s[r2.pos] != ']') {
-		char c = r2.s[r2.pos];
-		if (c != '-' && !is_digit(c))
-			return rd_fail(&r, r2.pos, EC_EPARSE, "array element %zu is %s, expected a number", cnt,
-				       type_name(c));
-		parse_value(&r2);   /* validated above */
-		cnt++;
-		skip_ws(&r2);
-		if (r2.s[r2.pos] == ',') {
-			r2.pos++;
-			skip_ws(&r2);
-		}
+	json_t *root;
+	int rc;
+	const json_t *v = lookup(text, len, key, err, &root, &rc);
+	double *tmp = v && json_is_array(v) ? malloc((json_array_size(v) + 1) * sizeof *tmp) : NULL;
+	if (v && !json_is_array(v))
+		rc = fail_r(err, key, EC_EPARSE, "the value is %s, expected an array of numbers", type_name(v));
+	else if (v && !tmp)
+		rc = fail_r(err, key, EC_ESYS, "out of memory");
+	else if (v && (rc = numbers(v, tmp, cap, "the array", key, err)) == EC_OK) {
+		/* copied only now: out is untouched unless the whole array is good */
+		memcpy(out, tmp, json_array_size(v) * sizeof *tmp);
+		*n = json_array_size(v);
 	}
-	if (cnt > cap)
-		return rd_fail(&r, at, EC_ECAPACITY, "array has %zu numbers, more than %zu", cnt, cap);
-	r.pos = at;
-	rc = read_num_array(&r, out, cap, &k, 0);
-	if (rc != EC_OK)
-		return rc;
-	*n = k;
-	return EC_OK;
+	free(tmp);
+	json_decref(root);
+	return rc;
 }
 
 int json_get_mat4(const char *text, size_t len, const char *key, double M[16], struct json_error *err)
 {
-	struct rd r;
-	size_t at, n;
 	if (!M)
 		return EC_EARG;
-	int rc = lookup(&r, text, len, key, err, &at);
-	if (rc != EC_OK)
-		return rc;
-	if (text[at] != '[')
-		return rd_fail(&r, at, EC_EPARSE, "value is %s, expected a 4x4 matrix", type_name(text[at]));
+	json_t *root;
+	int rc;
+	const json_t *v = lookup(text, len, key, err, &root, &rc);
 	double tmp[16];
-	r.pos = at + 1;
-	skip_ws(&r);
-	if (r.s[r.pos] != '[') {
-		r.pos = at;
-		rc = read_num_array(&r, tmp, 16, &n, 1);
-		if (rc != EC_OK)
-			return rc;
-		if (n != 16)
-			return rd_fail(&r, at, EC_EPARSE, "flat matrix has %zu numbers, expected 16", n);
-	} else {
-		size_t row = 0;
-		while (r.s[r.pos] != ']') {
-			if (r.s[r.pos] != '[')
-				return rd_fail(&r, r.pos, EC_EPARSE, "row %zu is %s, expected an array of 4 numbers", row,
-					       type_name(r.s[r.pos]));
-			if (row >= 4)
-				return rd_fail(&r, r.pos, EC_EPARSE, "more than 4 rows");
-			size_t rpos = r.pos;
-			rc = read_num_array(&r, tmp + 4 * row, 4, &n, 1);
-			if (rc != EC_OK)
-				return rc;
-			if (n != 4)
-				return rd_fail(&r, rpos, EC_EPARSE, "row %zu has %zu numbers, expected 4", row, n);
-			row++;
-			skip_ws(&r);
-			if (r.s[r.pos] == ',') {
-				r.pos++;
-				skip_ws(&r);
-			}
-		}
-		if (row != 4)
-			return rd_fail(&r, at, EC_EPARSE, "matrix has %zu rows, expected 4", row);
+	if (!v)
+		goto out;
+	if (!json_is_array(v)) {
+		rc = fail_r(err, key, EC_EPARSE, "the value is %s, expected a 4x4 matrix", type_name(v));
+		goto out;
 	}
-	memcpy(M, tmp, sizeof tmp);
-	return EC_OK;
+	size_t rows = json_array_size(v);
+	if (rows > 0 && !json_is_array(json_array_get(v, 0))) {
+		/* flat: 16 numbers */
+		if (rows != 16) {
+			rc = fail_r(err, key, EC_EPARSE, "flat matrix has %zu numbers, expected 16", rows);
+			goto out;
+		}
+		rc = numbers(v, tmp, 16, "the matrix", key, err);
+		goto out;
+	}
+	for (size_t r = 0; r < rows; r++)
+		if (!json_is_array(json_array_get(v, r))) {
+			rc = fail_r(err, key, EC_EPARSE, "row %zu is %s, expected 4 numbers", r,
+				    type_name(json_array_get(v, r)));
+			goto out;
+		}
+	if (rows != 4) {
+		rc = fail_r(err, key, EC_EPARSE, "matrix has %zu rows, expected 4%s", rows, rows > 4 ? " (more than 4 rows)" : "");
+		goto out;
+	}
+	for (size_t r = 0; r < 4; r++) {
+		const json_t *row = json_array_get(v, r);
+		char what[32];
+		snprintf(what, sizeof what, "row %zu", r);
+		if (json_array_size(row) != 4) {
+			rc = fail_r(err, key, EC_EPARSE, "row %zu has %zu numbers, expected 4%s", r, json_array_size(row),
+				    json_array_size(row) > 4 ? " (more than 4)" : "");
+			goto out;
+		}
+		if ((rc = numbers(row, tmp + 4 * r, 4, what, key, err)) != EC_OK)
+			goto out;
+	}
+out:
+	if (rc == EC_OK)
+		memcpy(M, tmp, sizeof tmp);
+	json_decref(root);
+	return rc;
+}
+
+char *json_error_format(const struct json_error *err, char *buf, size_t cap)
+{
+	char place_txt[48] = "", key_txt[sizeof err->key + 12] = "";
+	if (err && err->line)
+		snprintf(place_txt, sizeof place_txt, "line %u, column %u: ", (unsigned)err->line, (unsigned)err->column);
+	if (err && err->key[0])
+		snprintf(key_txt, sizeof key_txt, "key '%s': ", err->key);
+	if (buf && cap)
+		snprintf(buf, cap, "%s%s%s", place_txt, key_txt, err ? err->msg : "");
+	return buf;
 }
 
 int json_read_file(const char *path, char *buf, size_t cap, size_t *len, struct json_error *err)

@@ -62,13 +62,13 @@ static void json_line(const char *image, const struct vision_result *r, const ch
 		ec_pose_to_mat4(r->T_camera_from_grid, M);
 		json_mat4(&w, M);
 	} else {
-		json_null(&w);
+		json_put_null(&w);
 	}
 	json_key(&w, "rms_px");
 	if (r && (r->verdict == VISION_POSE || r->verdict == VISION_RMS_TOO_HIGH))
 		json_number(&w, r->rms_px);
 	else
-		json_null(&w);
+		json_put_null(&w);
 	if (r)
 		json_kv_string(&w, "verdict", verdict_key(r->verdict));
 	if (error)
