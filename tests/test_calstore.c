@@ -235,7 +235,7 @@ static void test_grid_pose(void **state)
 	edit("\"grid_t_mm\"", "\"grid_t_mmX\"");
 	expect_parse_error(EC_EPARSE, "grid_t_mm");
 	assert_int_equal(calstore_format(&r, text, sizeof text, &text_len), EC_OK);
-	edit("\"grid_q_wxyz\": [", "\"grid_q_wxyz\": [3");
+	edit("\"grid_q_wxyz\": [\n    ", "\"grid_q_wxyz\": [\n    3");
 	expect_parse_error(EC_EPARSE, "grid_q_wxyz");
 	r.G.q.w = 2;
 	assert_int_equal(calstore_format(&r, text, sizeof text, &text_len), EC_ENUMERIC);

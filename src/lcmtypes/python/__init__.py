@@ -15,7 +15,7 @@ LCM binding (the lcm wheel, or a distribution's python3-lcm). docs/integration.m
 the channel table and the command protocol. Units: mm, quaternions w x y z, times in
 microseconds (utime, wall clock) or nanoseconds (t_mono_ns, the daemon's CLOCK_MONOTONIC).
 """
-from .endocal import camera_pose, command, pose, pose_pair, result, status, tool_pose, tracker_frame
+from .endocal import camera_pose, check, command, pose, pose_pair, result, status, tool_pose, tracker_frame
 
 # channel -> the type every message on it has
 CHANNELS = {
@@ -25,9 +25,10 @@ CHANNELS = {
     "ENDOCAL_STATUS": status,
     "ENDOCAL_COMMAND": command,
     "ENDOCAL_RESULT": result,
+    "ENDOCAL_CHECK": check,
 }
 
 DEFAULT_URL = "udpm://239.255.76.67:7667?ttl=0"
 
-__all__ = ["CHANNELS", "DEFAULT_URL", "camera_pose", "command", "pose", "pose_pair", "result", "status",
+__all__ = ["CHANNELS", "DEFAULT_URL", "camera_pose", "check", "command", "pose", "pose_pair", "result", "status",
            "tool_pose", "tracker_frame"]
