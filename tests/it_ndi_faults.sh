@@ -92,6 +92,14 @@ expect_eq "missing lines have empty pose and rms columns" \
 expect_eq "tool 0 never missing" "$(awk -F, '$3 == 0 && $4 != "valid"' "$WORK/track.csv" | wc -l)" 0
 expect_eq "tool 1 tracked again at the end" "$(tail -n 1 "$WORK/track.csv" | cut -d, -f4)" valid
 
+echo "== tool 1 out of the measurement volume for 0.5 s (MISSING with the port's out-of-volume bit)"
+sim_start --out-of-volume 0.5:0.5:1
+track $ROMS $LONG --duration 1.5
+sim_stop
+expect_ge "out-of-volume lines" "$(awk -F, '$3 == 1 && $4 == "missing"' "$WORK/track.csv" | wc -l)" 20
+expect_eq "out-of-volume lines have empty pose and rms columns" \
+	"$(awk -F, 'FNR > 1 && $4 != "valid" && $5$6$7$8$9$10$11$12 != ""' "$WORK/track.csv" | wc -l)" 0
+
 echo "== too much IR for 0.5 s"
 sim_start --ir 0.5:0.5
 track $ROMS $LONG --duration 2.8
