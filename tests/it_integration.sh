@@ -47,6 +47,13 @@ export PYTHONPATH=$dest/usr/local/lib/python3/dist-packages
 python3 -c 'import endocal_lcm; assert set(endocal_lcm.CHANNELS) >= {"ENDOCAL_TRACKER", "ENDOCAL_PAIR", "ENDOCAL_RESULT"}' ||
 	fail "endocal_lcm does not import from the staging tree"
 ok "endocal_lcm imports from the staging tree"
+# every channel of bus.h is in endocal_lcm.CHANNELS and in the table of docs/integration.md
+for ch in $(sed -n 's/^#define BUS_CH_[A-Z_]* "\(ENDOCAL_[A-Z_]*\)"$/\1/p' "$top/include/endocal/bus.h"); do
+	python3 -c "import endocal_lcm, sys; sys.exit('$ch' not in endocal_lcm.CHANNELS)" ||
+		fail "channel $ch (bus.h) missing from endocal_lcm.CHANNELS (src/lcmtypes/python/__init__.py)"
+	grep -q "^| \`$ch\` |" "$top/docs/integration.md" || fail "channel $ch (bus.h) missing from docs/integration.md's table"
+done
+ok "every channel of bus.h is in CHANNELS and in the documented table"
 # the documentation shows the examples that are built here, byte for byte
 for ex in lcm_client.c lcm_client.py; do
 	awk -v f="$ex" '$0 ~ "^<!-- example " f " -->$" { on = 1; next } on && /^```/ { if (fence++) exit; next } on' \
