@@ -143,7 +143,10 @@ for f in handeye-report offline-report session-report; do
 	rsvg-convert -o "$WORK/$f.png" "$WORK/$f.svg" 2>"$WORK/rsvg.err" || fail "$f.svg does not render: $(cat "$WORK/rsvg.err")"
 	[ "$(stat -c %s "$WORK/$f.png")" -gt 20000 ] || fail "$f.png is nearly empty"
 done
-for part in 'verdict: not evaluated' 'X = T_marker_from_camera' 'predicted error of X' 'G spread' \
+grep -q 'verdict: accepted: predicted' "$WORK/handeye-report.svg" ||
+	fail "handeye-report.svg does not show the acceptance gate's verdict: $(grep -o 'verdict: [^<]*' "$WORK/handeye-report.svg")"
+grep -q 'verdict: accepted: .*(default limits)' "$WORK/session-report.svg" || fail "endocal report: no verdict"
+for part in 'X = T_marker_from_camera' 'predicted error of X' 'G spread' \
 	'rotation axes of the motions' 'per-frame residual: rotation' 'per-frame residual: translation' 'endocal 0' \
 	'method cga, selection vq'; do
 	grep -q "$part" "$WORK/handeye-report.svg" || fail "handeye-report.svg lacks '$part'"

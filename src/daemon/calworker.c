@@ -180,7 +180,11 @@ static void do_calibrate(struct calworker *w)
 	char when[32], src[96];
 	snprintf(src, sizeof src, "endocald collection (%u pairs%s)", pairs->n,
 		 q->estimate_offset ? ", paired at the estimated time offset" : "");
-	struct report_info info = {"endocal " ENDOCAL_VERSION, report_time_utc(c->utime, when, sizeof when), src, NULL};
+	/* the acceptance gate's verdict (accept.h), or "not evaluated" when it did not judge */
+	char verdict[sizeof r->verdict.message + 16];
+	snprintf(verdict, sizeof verdict, "%s%s", r->verdict.message, q->force && r->verdict.kind != ACCEPT_OK ? " (FORCED)" : "");
+	struct report_info info = {"endocal " ENDOCAL_VERSION, report_time_utc(c->utime, when, sizeof when), src,
+				   r->verdict.kind == ACCEPT_UNJUDGED || !r->verdict.message[0] ? NULL : verdict};
 	if (report_svg_save(q->state_dir, pairs, p, &w->work, &info, w->report, &err) != EC_OK)
 		snprintf(r->save_message, sizeof r->save_message, "saved; %s not written: %.200s", REPORT_FILE, err.msg);
 }

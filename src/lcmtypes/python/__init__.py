@@ -15,8 +15,8 @@ LCM binding (the lcm wheel, or a distribution's python3-lcm). docs/integration.m
 the channel table and the command protocol. Units: mm, quaternions w x y z, times in
 microseconds (utime, wall clock) or nanoseconds (t_mono_ns, the daemon's CLOCK_MONOTONIC).
 """
-from .endocal import (camera_pose, check, command, pose, pose_pair, result, status, tool_health, tool_pose,
-                      tracker_frame, tracker_health)
+from .endocal import (camera_pose, check, command, pose, pose_pair, progress, result, status, tool_health,
+                      tool_pose, tracker_frame, tracker_health)
 
 # channel -> the type every message on it has
 CHANNELS = {
@@ -28,9 +28,10 @@ CHANNELS = {
     "ENDOCAL_RESULT": result,
     "ENDOCAL_CHECK": check,
     "ENDOCAL_TRACKER_HEALTH": tracker_health,
+    "ENDOCAL_PROGRESS": progress,
 }
 
 DEFAULT_URL = "udpm://239.255.76.67:7667?ttl=0"
 
-__all__ = ["CHANNELS", "DEFAULT_URL", "camera_pose", "check", "command", "pose", "pose_pair", "result", "status",
+__all__ = ["CHANNELS", "DEFAULT_URL", "camera_pose", "check", "command", "pose", "pose_pair", "progress", "result", "status",
            "tool_health", "tool_pose", "tracker_frame", "tracker_health"]

@@ -20,6 +20,7 @@
 #include <time.h>
 
 #include "cli.h"
+#include "endocal/accept.h"
 #include "endocal/calstore.h"
 #include "endocal/calworker.h"
 #include "endocal/ec.h"
@@ -134,6 +135,18 @@ static int cmd_report(int argc, char **argv)
 		fprintf(stderr, "endocal report: %s: calibration failed: %s\n", csv, ec_strerror(rc));
 		return 1;
 	}
+	/* the acceptance gate's verdict with its default limits (the daemon's may differ:
+	 * calib.accept_* in its configuration) */
+	struct accept_limits lim;
+	accept_limits_default(&lim);
+	static struct accept_verdict av;
+	static char verdict[sizeof av.message + 32];
+	const char *verdict_txt = NULL;
+	if (accept_judge_session(&session, o.theta_t_rad, &r, &lim, &av) == EC_OK && av.kind != ACCEPT_UNJUDGED &&
+	    av.message[0]) {
+		snprintf(verdict, sizeof verdict, "%s (default limits)", av.message);
+		verdict_txt = verdict;
+	}
 	if (saved) {
 		double d = fmax(ec_pose_rot_diff_deg(r.X, rec.X), ec_pose_trans_diff_mm(r.X, rec.X));
 		snprintf(src, sizeof src, "%s with %s (%s the saved X%s)", in, csv,
@@ -142,7 +155,7 @@ static int cmd_report(int argc, char **argv)
 	} else {
 		snprintf(src, sizeof src, "%s", in);
 	}
-	struct report_info info = {software, when, src, NULL};
+	struct report_info info = {software, when, src, verdict_txt};
 	char outdir[4096], outname[4096];
 	snprintf(outdir, sizeof outdir, "%s", out);
 	snprintf(outname, sizeof outname, "%s", out);

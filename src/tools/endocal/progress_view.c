@@ -27,7 +27,7 @@ static void json_num_or_null(struct json_writer *w, const char *k, double v)
 	if (isfinite(v))
 		json_number(w, v);
 	else
-		json_null(w);
+		json_put_null(w);
 }
 
 static void print_json(const struct bus_progress *m, FILE *f)
