@@ -73,13 +73,13 @@ lcm-logger --lcm-url="$ENDOCAL_LCM_URL" --channel=ENDOCAL_PAIR --flush-interval=
 LOGGER_PID=$!
 sleep 1
 "$BIN/endocal" collect start >/dev/null
-sleep "${IT_COLLECT_S:-12}"
+sleep "${IT_COLLECT_S:-25}"
 "$BIN/endocal" collect stop >"$WORK/stop.txt"
 n_collected=$(grep -o '[0-9]* pairs' "$WORK/stop.txt" | grep -o '[0-9]*')
 sleep 1
 kill -INT "$LOGGER_PID"
 wait "$LOGGER_PID" 2>/dev/null || true
-[ "${n_collected:-0}" -ge 20 ] || fail "only ${n_collected:-0} pairs collected (a loaded machine renders slowly: IT_COLLECT_S=30)"
+[ "${n_collected:-0}" -ge 70 ] || fail "only ${n_collected:-0} pairs collected, the acceptance gate wants 60 inlier frames (a loaded machine renders slowly: IT_COLLECT_S=40)"
 ok "collected $n_collected pairs; recording $(stat -c %s "$WORK/pairs.lcmlog") bytes"
 
 echo "== 3. the C client: poses, then a calibration"

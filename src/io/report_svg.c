@@ -191,28 +191,36 @@ static void hemisphere(struct out *o, const struct calib_report *r, const struct
 	line_text(o, cx - 3, cy - R - 4, "small", "y");
 	line_text(o, cx + R * sin(30 / DEG) + 2, cy - 2, "small", "30");
 	line_text(o, cx + R * sin(60 / DEG) + 2, cy - 2, "small", "60");
-	uint32_t n = r->motions_candidate;
-	int subset = r->select == CALIB_SELECT_VQ || r->select == CALIB_SELECT_EXHAUSTIVE;
-	/* a session has tens of thousands of candidates: every step-th is drawn, enough to
-	 * show where the axes lie, and the page stays small */
+	/* what calib_run keeps of the candidates (calib.h): with VQ its training sample
+	 * (w->sample, r->vq_trained of them) and the selected motions in w->chosen; with the
+	 * other selections every candidate, all of them used, in w->chosen */
+	int vq = r->select == CALIB_SELECT_VQ;
+	const struct ec_motion *cand = vq ? w->sample : w->chosen;
+	uint32_t n = vq ? r->vq_trained : r->motions_candidate;
+	if (!vq && n > EC_MOTION_BUF)
+		n = EC_MOTION_BUF;
+	/* thousands of candidates: every step-th is drawn, enough to show where the axes
+	 * lie, and the page stays small */
 	uint32_t step = n > REPORT_MAX_DOTS ? (n + REPORT_MAX_DOTS - 1) / REPORT_MAX_DOTS : 1;
-	for (uint32_t k = 0; k < n; k += step) {
-		const struct ec_motion *m = &w->motion[k];
-		put(o, "<circle cx=\"%.1f\" cy=\"%.1f\" r=\"1.6\" class=\"cand\"/>\n", cx + R * m->axis[0],
-		    cy - R * m->axis[1]);
-	}
-	uint32_t n_sel = subset ? r->motions_used : n;
-	for (uint32_t k = 0; k < n_sel; k++) {
-		const struct ec_motion *m = subset ? &w->motion[w->index[k]] : &w->motion[k];
-		put(o, "<circle cx=\"%.1f\" cy=\"%.1f\" r=\"3.2\" class=\"sel\"/>\n", cx + R * m->axis[0],
-		    cy - R * m->axis[1]);
-	}
+	for (uint32_t k = 0; k < n; k += step)
+		put(o, "<circle cx=\"%.1f\" cy=\"%.1f\" r=\"1.6\" class=\"cand\"/>\n", cx + R * cand[k].axis[0],
+		    cy - R * cand[k].axis[1]);
+	uint32_t n_sel = r->motions_used < EC_MOTION_BUF ? r->motions_used : EC_MOTION_BUF;
+	if (!vq && n_sel > n)
+		n_sel = n;
+	for (uint32_t k = 0; k < n_sel; k++)
+		put(o, "<circle cx=\"%.1f\" cy=\"%.1f\" r=\"3.2\" class=\"sel\"/>\n", cx + R * w->chosen[k].axis[0],
+		    cy - R * w->chosen[k].axis[1]);
 	put(o, "<circle cx=\"%.1f\" cy=\"%.1f\" r=\"1.6\" class=\"cand\"/>\n", cx - R, cy + R + 24);
 	char shown[48] = "";
 	if (step > 1)
 		snprintf(shown, sizeof shown, "; every %u-th drawn", step);
-	line_text(o, cx - R + 8, cy + R + 28, "small", "%u candidate motions (after pre-selection%s%s)", n,
-		  r->gated ? " and gate" : "", shown);
+	if (vq)
+		line_text(o, cx - R + 8, cy + R + 28, "small", "%u of the %u candidate motions (VQ training sample%s)", n,
+			  r->motions_candidate, shown);
+	else
+		line_text(o, cx - R + 8, cy + R + 28, "small", "%u candidate motions (after pre-selection%s%s)", n,
+			  r->gated ? " and gate" : "", shown);
 	put(o, "<circle cx=\"%.1f\" cy=\"%.1f\" r=\"3.2\" class=\"sel\"/>\n", cx - R, cy + R + 42);
 	line_text(o, cx - R + 8, cy + R + 46, "small", "%u selected (%s)%s", n_sel, calib_select_name(r->select),
 		  r->method == CALIB_TSAI ? "; TSAI may use fewer" : "");
