@@ -24,7 +24,7 @@ dm_netns "$0" "$build"
 DM_NAME=it_integration
 dm_setup "$build"
 LOGGER_PID=
-trap '[ -n "$LOGGER_PID" ] && kill "$LOGGER_PID" 2>/dev/null; dm_cleanup' EXIT
+trap 'if [ -n "$LOGGER_PID" ]; then kill "$LOGGER_PID" 2>/dev/null; fi; dm_cleanup' EXIT
 ok() { echo "  ok   $*"; }
 
 echo "== 1. make install DESTDIR, the C example built with pkg-config only, endocal_lcm importable"
@@ -79,6 +79,7 @@ n_collected=$(grep -o '[0-9]* pairs' "$WORK/stop.txt" | grep -o '[0-9]*')
 sleep 1
 kill -INT "$LOGGER_PID"
 wait "$LOGGER_PID" 2>/dev/null || true
+LOGGER_PID=
 [ "${n_collected:-0}" -ge 70 ] || fail "only ${n_collected:-0} pairs collected, the acceptance gate wants 60 inlier frames (a loaded machine renders slowly: IT_COLLECT_S=40)"
 ok "collected $n_collected pairs; recording $(stat -c %s "$WORK/pairs.lcmlog") bytes"
 
@@ -157,3 +158,4 @@ ok "handeye-report.svg saved by the daemon; endocal report from handeye.json and
 dm_daemon_stop
 dm_sim_stop
 echo "it_integration: ok"
+exit 0
