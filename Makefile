@@ -203,7 +203,7 @@ INSTALL_PATHS = -e 's|/usr/local/sbin/endocald|$(PREFIX)/sbin/endocald|' -e 's|/
 # has its Build-Depends checked by dpkg-buildpackage and needs the programs only
 INSTALL_PREREQ ?= all
 .PHONY: build-bins
-build-bins: $(BUILD)/gen/.stamp $(LIB) $(BINS)
+build-bins: $(BUILD)/gen/.stamp $(LIB) $(BINS) $(LCM_KIT)
 
 install: $(INSTALL_PREREQ)
 	install -d $(DESTDIR)$(PREFIX)/bin $(DESTDIR)$(PREFIX)/sbin
