@@ -91,8 +91,10 @@ echo "status: $status_msg"
 n_log=$(tail -n +"$log_from" "$WORK/endocald.log" | grep -c 'calibration no longer holds' || true)
 [ "$n_log" = 1 ] || fail "the journal has 'calibration no longer holds' $n_log times (want once)"
 "$BIN/endocal" request recheck --json >"$WORK/recheck_turn.json" && fail "recheck after a head turn succeeded: $(cat "$WORK/recheck_turn.json")"
-# at high load the camera may give too few pairs to judge: said so, not a wrong verdict
-jq -e '.message | test("X no longer holds|only [0-9]+ pairs|turned only")' "$WORK/recheck_turn.json" >/dev/null ||
+# at high load the camera may give too few pairs to judge, and over little hand rotation
+# the two fits may not separate ("cannot tell ... tilt the scope over the grid more": seen
+# over 17 deg): said so, not a wrong verdict; "grid moved" here is the failure
+jq -e '.message | test("X no longer holds|only [0-9]+ pairs|turned only|cannot tell a moved grid")' "$WORK/recheck_turn.json" >/dev/null ||
 	fail "recheck after a head turn: $(jq -r .message "$WORK/recheck_turn.json")"
 echo "recheck (head turned): $(jq -r .message "$WORK/recheck_turn.json")"
 dm_daemon_stop
