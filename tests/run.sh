@@ -26,6 +26,10 @@ run_one() {   # name command...
 		pass=$((pass + 1)); printf '  ok    %-40s %3ds\n' "$name" $((SECONDS - t0))
 	else
 		fail=$((fail + 1)); failed+=("$name"); printf '  FAIL  %-40s %3ds  (log: %s)\n' "$name" $((SECONDS - t0)) "$log"
+		# the checks that failed first (a script's dump at its end may hide them), then the tail
+		if grep -q '^ *FAIL' "$log"; then
+			grep '^ *FAIL' "$log" | head -n 10 | sed 's/^/        ! /'
+		fi
 		tail -n 30 "$log" | sed 's/^/        | /'
 	fi
 }
