@@ -94,7 +94,8 @@ if [ ! -f "$frames" ]; then
 fi
 cp "$frames" "$t/frames.raw"
 gcc -std=c11 -O2 -D_GNU_SOURCE -Wall -Wextra -Werror -I"$top/include" -static "$top/tests/cart_vm/vivid_feed.c" \
-	"$top/src/io/image_source.c" "$top/src/core/ec.c" "$top/src/core/rigid.c" -lpthread -lm -o "$t/vivid_feed" ||
+	"$top/src/io/image_source.c" "$top/src/io/jpeg.c" "$top/src/core/ec.c" "$top/src/core/rigid.c" \
+	-lturbojpeg -lpthread -lm -o "$t/vivid_feed" ||
 	cv_fail "cannot build the feeder"
 # the cart's configuration: the packaged example with the VM's devices (vivid's capture node
 # is /dev/video0 with node_types=0x101; its output node /dev/video1 is the feeder's)
@@ -152,7 +153,8 @@ boot() {
 	qpid=
 	kill "$spid" 2>/dev/null; wait "$spid" 2>/dev/null || true
 	spid=
-	sed -e 's/\x1b\[[0-9;?]*[a-zA-Z]//g' -e 's/\r$//' "$raw" >"$CON"
+	# journald forwards the guest script's lines to the console as "[  179.38] sh[267]: IT: ..."
+	sed -e 's/\x1b\[[0-9;?]*[a-zA-Z]//g' -e 's/\r$//' -e 's/^\[ *[0-9.]*\] [^ :]*: //' "$raw" >"$CON"
 	BOOT_S=$(awk -v a="$t0" -v b="$(date +%s.%N)" 'BEGIN { printf "%.0f", b - a }')
 	CUT_DELAY=$delay
 	if [ "$cut" = 1 ]; then
