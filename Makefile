@@ -83,7 +83,7 @@ DEB_PKGS := gcc g++ make pkg-config libopencv-dev libeigen3-dev libserialport-de
   libturbojpeg0-dev libpng-dev libtbb-dev zlib1g-dev liblapack-dev libblas-dev libgfortran-12-dev liblcm-dev liblcm-bin libglib2.0-dev libcmocka-dev systemd iproute2 util-linux jq \
   clang libclang-rt-14-dev \
   qemu-system-x86 busybox-static cpio kmod \
-  librsvg2-bin libjansson-dev
+  librsvg2-bin libjansson-dev python3 python3-venv
 
 # keep objects (they are intermediate files of the chained rules)
 .SECONDARY:
@@ -91,7 +91,7 @@ DEB_PKGS := gcc g++ make pkg-config libopencv-dev libeigen3-dev libserialport-de
 # V=1 shows the full commands
 Q := $(if $(V),,@)
 
-.PHONY: all deps test unit unit-asan bench demo install clean
+.PHONY: all deps test unit unit-asan bench demo install clean pyenv
 all: deps
 	@$(MAKE) --no-print-directory build-all
 
@@ -175,9 +175,19 @@ $(BUILD)/tests/%: $(BUILD)/obj/tests/%.o $(LIB)
 # The README's test command: release unit tests, the same under ASan+UBSan, then
 # integration scripts against the release binaries. Ends with "tests: N passed, N failed".
 test: deps
+	@$(MAKE) --no-print-directory pyenv
 	@$(MAKE) --no-print-directory build-all
 	@$(MAKE) --no-print-directory MODE=debug SAN=1 BUILD=$(BUILD)/asan build-all
 	@tests/run.sh $(BUILD) $(BUILD)/asan
+
+# The Python clients the integration tests run (the lcm binding, NDI's ndicapi: test-only,
+# pinned in tests/python-requirements.txt) in a venv of Debian's python3, made once and
+# kept while its stamp is newer than the pins. Offline it says so and the tests that need
+# it skip; any other failure stops (tests/mkpyenv.sh).
+pyenv: $(BUILD)/pyenv/.ok
+	@:
+$(BUILD)/pyenv/.ok: tests/python-requirements.txt tests/mkpyenv.sh
+	@tests/mkpyenv.sh $(BUILD)/pyenv tests/python-requirements.txt
 
 unit: all
 	@tests/run.sh --unit-only $(BUILD)

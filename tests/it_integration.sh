@@ -7,8 +7,9 @@
 #      endocal_lcm imported from it
 #   2. a collection recorded with lcm-logger (ENDOCAL_PAIR) while the daemon collects
 #   3. the C client receives poses and asks for a calibration: X comes back
-#   4. the Python client does the same (skipped, with a line saying so, when no lcm
-#      Python module can be had: set ENDOCAL_PYTHON to an interpreter that has one)
+#   4. the Python client does the same, with the lcm wheel of build/pyenv (`make pyenv`,
+#      which `make test` runs) or $ENDOCAL_PYTHON; skipped, with a line saying why, only
+#      when no lcm module can be had (the registry was offline when make pyenv ran)
 #   5. `endocal calibrate --lcm-log` on the recording gives the daemon's X (to 1e-9)
 #   6. the daemon saved handeye-report.svg beside handeye.json; `endocal report` makes
 #      one from handeye.json (and its session.csv) and from a session; all render
@@ -19,6 +20,7 @@ set -eu
 here=$(cd "$(dirname "$0")" && pwd)
 top=$(cd "$here/.." && pwd)
 . "$here/lib_daemon_it.sh"
+. "$here/lib_pyenv.sh"
 build=$(cd "${1:?usage: tests/it_integration.sh BUILD}" && pwd)
 dm_netns "$0" "$build"
 DM_NAME=it_integration
@@ -91,23 +93,19 @@ grep -q '^answer EC_OK' "$WORK/c.out" && grep -q '^X q ' "$WORK/c.out" || { cat 
 ok "C client: $np poses, $(grep '^X q' "$WORK/c.out")"
 
 echo "== 4. the Python client"
-py=
-for cand in ${ENDOCAL_PYTHON:-} python3 "$build/pyenv/bin/python"; do
-	if [ -x "$(command -v "$cand" 2>/dev/null)" ] && "$cand" -c 'import lcm' 2>/dev/null; then
-		py=$cand
-		break
-	fi
-done
-if [ -z "$py" ]; then
-	echo "  skip the Python client: no lcm Python module here (Debian 12 has no python3-lcm; the lcm wheel:" \
-		"python3 -m venv $build/pyenv && $build/pyenv/bin/pip install lcm)"
-else
-	"$py" "$top/examples/lcm_client.py" "$ENDOCAL_LCM_URL" 10 >"$WORK/py.out" 2>&1 ||
-		{ cat "$WORK/py.out"; fail "Python client ($py)"; }
+set +e
+py_find "$build" lcm
+pyrc=$?
+set -e
+[ $pyrc = 2 ] && fail "the Python client: no lcm module in the venv make pyenv made"
+if [ $pyrc = 0 ]; then
+	"$PY" "$top/examples/lcm_client.py" "$ENDOCAL_LCM_URL" 10 >"$WORK/py.out" 2>&1 ||
+		{ cat "$WORK/py.out"; fail "Python client ($PY)"; }
 	np=$(grep -c '^pose ' "$WORK/py.out" || true)
 	[ "$np" -ge 10 ] || fail "Python client printed $np poses"
 	grep -q '^answer EC_OK' "$WORK/py.out" || { cat "$WORK/py.out"; fail "Python client: no X"; }
-	ok "Python client ($py): $np poses, $(grep '^X q' "$WORK/py.out")"
+	ok "Python client ($PY, lcm $("$PY" -c 'import importlib.metadata as m; print(m.version("lcm"))' 2>/dev/null || echo '?')):" \
+		"$np poses, $(grep '^X q' "$WORK/py.out")"
 fi
 
 echo "== 5. endocal calibrate --lcm-log: the daemon's X from the recording"

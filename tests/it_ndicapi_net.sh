@@ -5,17 +5,20 @@
 # a wired one (--active 1) and reads BX:0801 for 3 s; every pose it decodes must equal
 # the one the emulator logged as sent for that frame and handle, and frames must advance
 # at 60 Hz. So the emulator speaks the Combined API over TCP as NDI's library expects,
-# not only as our driver does. Skips (exit 0, a 'skip:' line) when ndicapy cannot be
-# imported: install it with `pip install ndicapi` (ENDOCAL_PYTHON selects the python).
+# not only as our driver does. ndicapy comes from build/pyenv (`make pyenv`, which `make
+# test` runs; tests/python-requirements.txt pins it) or $ENDOCAL_PYTHON. Skips (exit 0, a
+# 'skip:' line saying why) only when no ndicapy can be had (the registry was offline).
 set -u
 here=$(cd "$(dirname "$0")" && pwd)
 . "$here/lib_ndi_it.sh"
+. "$here/lib_pyenv.sh"
 ndi_setup "${1:-}"
-PY=${ENDOCAL_PYTHON:-python3}
-if ! "$PY" -c 'import ndicapy' 2>/dev/null; then
-	echo "skip: ndicapi's network client is not installed for $PY (PyPI package 'ndicapi', module ndicapy: pip install ndicapi)"
-	exit 0
-fi
+py_find "$BUILD" ndicapy
+case $? in
+1) exit 0 ;;
+2) exit 1 ;;
+esac
+echo "ndicapi $("$PY" -c 'import importlib.metadata as m; print(m.version("ndicapi"))' 2>/dev/null || echo '?') ($PY)"
 ndi_roms 1
 
 echo "== ndicapi ndiOpenNetwork against polaris-sim --tcp, a ROM tool and a wired tool, 3 s of BX"

@@ -24,6 +24,8 @@ run_one() {   # name command...
 	local t0=$SECONDS
 	if "$@" >"$log" 2>&1; then
 		pass=$((pass + 1)); printf '  ok    %-40s %3ds\n' "$name" $((SECONDS - t0))
+		# a part that was skipped says so here, not only in the log
+		grep -m 1 '^ *skip' "$log" | sed 's/^ */        ~ /'
 	else
 		fail=$((fail + 1)); failed+=("$name"); printf '  FAIL  %-40s %3ds  (log: %s)\n' "$name" $((SECONDS - t0)) "$log"
 		# the checks that failed first (a script's dump at its end may hide them), then the tail
