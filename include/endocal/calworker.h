@@ -12,7 +12,8 @@
  * Hand-over without copies in between: when the worker is idle the loop fills the
  * request buffer (calworker_request) in place and calls calworker_submit; the worker
  * owns the request until it posts the result; the loop is woken through the eventfd
- * and copies the result out with calworker_take. One job at a time.
+ * and copies the result out with calworker_take. One job at a time. The thread and
+ * this hand-over are handover.h's (shared with the progress worker).
  *
  * Cancel: calworker_cancel marks the job and sets the cancel flag that the worker
  * hands to calib_run (calib_options.cancel, whatever the request's opt.cancel was),
@@ -34,13 +35,12 @@
 #ifndef ENDOCAL_CALWORKER_H
 #define ENDOCAL_CALWORKER_H
 
-#include <pthread.h>
-#include <stdatomic.h>
 #include <stdint.h>
 
 #include "endocal/accept.h"
 #include "endocal/calib.h"
 #include "endocal/calstore.h"
+#include "endocal/handover.h"
 #include "endocal/motion.h"
 #include "endocal/report.h"
 #include "endocal/sync.h"
@@ -98,15 +98,9 @@ struct calworker_result {
 };
 
 struct calworker {
-	pthread_t thread;
-	pthread_mutex_t mu;
-	pthread_cond_t cv;
-	int efd;
-	int started, stop;
-	int state;                     /* 0 idle, 1 submitted/running, 2 done (result waiting) */
-	int cancelled;
-	atomic_int cancel_flag;        /* set with cancelled (and by stop): read by calib_run */
-	int committed;                 /* the running calibration is being saved: too late to cancel */
+	struct handover ho;            /* the thread and whose req and res are (handover.h); its
+					  cancel_flag is calib_run's, committed: the running
+					  calibration is being saved, too late to cancel */
 	struct calworker_request req;
 	struct calworker_result res;
 	struct calib_work work;

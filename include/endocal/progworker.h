@@ -12,9 +12,9 @@
  * pairs, degenerate motions) still gets its axis figures: the advice is what matters
  * then.
  *
- * Hand-over as in calworker.h: the loop fills the request buffer in place when the
- * worker is idle (progworker_request), submits it, and copies the result out when the
- * eventfd is readable. One estimate at a time: the loop does not queue them (an
+ * Hand-over as in calworker.h, through the same module (handover.h): the loop fills
+ * the request buffer in place when the worker is idle (progworker_request), submits
+ * it, and copies the result out when the eventfd is readable. One estimate at a time: the loop does not queue them (an
  * estimate that takes longer than the period lowers the rate instead).
  * progworker_cancel stops a running estimate at calib_run's next check (the daemon
  * does so when a calibration is requested, so the two do not share the two cores).
@@ -27,13 +27,12 @@
 #ifndef ENDOCAL_PROGWORKER_H
 #define ENDOCAL_PROGWORKER_H
 
-#include <pthread.h>
-#include <stdatomic.h>
 #include <stdint.h>
 
 #include "endocal/accept.h"
 #include "endocal/calib.h"
 #include "endocal/guide.h"
+#include "endocal/handover.h"
 #include "endocal/motion.h"
 
 #define PROGWORKER_NICE 10
@@ -62,13 +61,7 @@ struct progworker_result {
 };
 
 struct progworker {
-	pthread_t thread;
-	pthread_mutex_t mu;
-	pthread_cond_t cv;
-	int efd;
-	int started, stop;
-	int state;                     /* 0 idle, 1 submitted/running, 2 done */
-	atomic_int cancel_flag;
+	struct handover ho;            /* the thread and whose req and res are (handover.h) */
 	struct progworker_request req;
 	struct progworker_result res;
 	struct calib_work work;

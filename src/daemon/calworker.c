@@ -1,9 +1,7 @@
 /*
- * calworker.c — the calibration worker thread (calworker.h).
- *
- * States under mu: 0 idle (the loop may fill req), 1 submitted or running (the worker
- * owns req and res), 2 done (res is the loop's to take). The eventfd is written once
- * per posted result and read back by calworker_take.
+ * calworker.c — the calibration worker (calworker.h): its jobs. The thread, its states
+ * (idle: the loop may fill req; running: the worker owns req and res; done: res is the
+ * loop's to take) and the eventfd are handover.c's.
  */
 #include "endocal/calworker.h"
 #include "endocal/ec.h"
@@ -14,9 +12,7 @@
 #include <math.h>
 #include <stdio.h>
 #include <string.h>
-#include <sys/eventfd.h>
 #include <time.h>
-#include <unistd.h>
 
 static double now_ms(void)
 {
@@ -67,8 +63,8 @@ static void do_calibrate(struct calworker *w)
 	const struct calworker_request *q = &w->req;
 	struct calworker_result *r = &w->res;
 	/* the worker's flag, so that calworker_cancel stops the run (calib.h) */
-	w->req.opt.cancel = &w->cancel_flag;
-	w->req.opt.he.cancel = &w->cancel_flag;
+	w->req.opt.cancel = &w->ho.cancel_flag;
+	w->req.opt.he.cancel = &w->ho.cancel_flag;
 	r->offset_estimated = 0;
 	if (q->estimate_offset) {
 		r->status = calibrate_offset(w);
@@ -160,11 +156,7 @@ static void do_calibrate(struct calworker *w)
 			 c->forced_reasons);
 	}
 	/* past this point a cancel comes too late: the result is being saved */
-	pthread_mutex_lock(&w->mu);
-	int cancelled = w->cancelled;
-	if (!cancelled)
-		w->committed = 1;
-	pthread_mutex_unlock(&w->mu);
+	int cancelled = handover_commit(&w->ho) != EC_OK;
 	if (cancelled || !q->state_dir[0]) {
 		r->save_status = EC_ENOTFOUND;
 		copy_str(r->save_message, sizeof r->save_message, cancelled ? "cancelled: not saved" : "not saved");
@@ -210,162 +202,69 @@ static void do_latency(struct calworker *w)
 			 q->n_hand, q->n_eye, ec_strerror(rc));
 }
 
-static void *run(void *arg)
+/* one job, in the worker thread (handover.h) */
+static void run_job(void *ctx)
 {
-	struct calworker *w = arg;
-	pthread_mutex_lock(&w->mu);
-	for (;;) {
-		while (!w->stop && w->state != 1)
-			pthread_cond_wait(&w->cv, &w->mu);
-		if (w->stop)
-			break;
-		pthread_mutex_unlock(&w->mu);
-
-		struct calworker_result *r = &w->res;
-		r->kind = w->req.kind;
-		r->request_id = w->req.request_id;
-		r->message[0] = 0;
-		r->save_message[0] = 0;
-		r->save_status = EC_ENOTFOUND;
-		double t0 = now_ms();
-		if (w->req.kind == CALWORKER_CALIBRATE)
-			do_calibrate(w);
-		else if (w->req.kind == CALWORKER_LATENCY)
-			do_latency(w);
-		else {
-			r->status = EC_EARG;
-			snprintf(r->message, sizeof r->message, "unknown job %d", (int)w->req.kind);
-		}
-		r->ms = now_ms() - t0;
-
-		pthread_mutex_lock(&w->mu);
-		if (w->cancelled && !w->committed) {
-			r->status = EC_ESTATE;
-			snprintf(r->message, sizeof r->message, "cancelled (the job ran %.0f ms)", r->ms);
-		}
-		w->state = 2;
-		uint64_t one = 1;
-		if (write(w->efd, &one, sizeof one) != sizeof one) {
-			/* only on counter overflow; the fd is readable anyway */
-		}
+	struct calworker *w = ctx;
+	struct calworker_result *r = &w->res;
+	r->kind = w->req.kind;
+	r->request_id = w->req.request_id;
+	r->message[0] = 0;
+	r->save_message[0] = 0;
+	r->save_status = EC_ENOTFOUND;
+	double t0 = now_ms();
+	if (w->req.kind == CALWORKER_CALIBRATE)
+		do_calibrate(w);
+	else if (w->req.kind == CALWORKER_LATENCY)
+		do_latency(w);
+	else {
+		r->status = EC_EARG;
+		snprintf(r->message, sizeof r->message, "unknown job %d", (int)w->req.kind);
 	}
-	pthread_mutex_unlock(&w->mu);
-	return NULL;
+	r->ms = now_ms() - t0;
+}
+
+/* under the hand-over's lock, as the result is posted: a cancel that came before the
+ * save began is what the answer says */
+static void finish_job(void *ctx, int cancelled)
+{
+	struct calworker_result *r = &((struct calworker *)ctx)->res;
+	if (cancelled) {
+		r->status = EC_ESTATE;
+		snprintf(r->message, sizeof r->message, "cancelled (the job ran %.0f ms)", r->ms);
+	}
 }
 
 int calworker_start(struct calworker *w)
 {
 	if (!w)
 		return EC_EARG;
-	w->started = 0;
-	w->stop = 0;
-	w->state = 0;
-	w->cancelled = 0;
-	atomic_init(&w->cancel_flag, 0);
-	w->committed = 0;
-	w->efd = eventfd(0, EFD_NONBLOCK | EFD_CLOEXEC);
-	if (w->efd < 0)
-		return EC_ESYS;
-	pthread_mutex_init(&w->mu, NULL);
-	pthread_cond_init(&w->cv, NULL);
-	if (pthread_create(&w->thread, NULL, run, w) != 0) {
-		close(w->efd);
-		w->efd = -1;
-		return EC_ESYS;
-	}
-	w->started = 1;
-	return EC_OK;
+	const struct handover_job job = {.run = run_job, .finish = finish_job, .ctx = w};
+	return handover_start(&w->ho, &job);
 }
 
-int calworker_fd(const struct calworker *w) { return w && w->started ? w->efd : -1; }
+int calworker_fd(const struct calworker *w) { return w ? handover_fd(&w->ho) : -1; }
 
 struct calworker_request *calworker_request(struct calworker *w)
 {
-	if (!w || !w->started)
-		return NULL;
-	pthread_mutex_lock(&w->mu);
-	int idle = w->state == 0;
-	pthread_mutex_unlock(&w->mu);
-	return idle ? &w->req : NULL;
+	return w && handover_idle(&w->ho) ? &w->req : NULL;
 }
 
-int calworker_submit(struct calworker *w)
-{
-	if (!w || !w->started)
-		return EC_EARG;
-	pthread_mutex_lock(&w->mu);
-	if (w->state != 0) {
-		pthread_mutex_unlock(&w->mu);
-		return EC_ESTATE;
-	}
-	w->state = 1;
-	w->cancelled = 0;
-	atomic_store(&w->cancel_flag, 0);
-	w->committed = 0;
-	pthread_cond_signal(&w->cv);
-	pthread_mutex_unlock(&w->mu);
-	return EC_OK;
-}
+int calworker_submit(struct calworker *w) { return w ? handover_submit(&w->ho) : EC_EARG; }
 
-int calworker_cancel(struct calworker *w)
-{
-	if (!w || !w->started)
-		return EC_EARG;
-	pthread_mutex_lock(&w->mu);
-	int rc = w->state == 1 && !w->committed ? EC_OK : EC_ESTATE;
-	if (rc == EC_OK) {
-		w->cancelled = 1;
-		atomic_store(&w->cancel_flag, 1);
-	}
-	pthread_mutex_unlock(&w->mu);
-	return rc;
-}
+int calworker_cancel(struct calworker *w) { return w ? handover_cancel(&w->ho) : EC_EARG; }
 
-int calworker_busy(struct calworker *w)
-{
-	if (!w || !w->started)
-		return 0;
-	pthread_mutex_lock(&w->mu);
-	int b = w->state == 1;
-	pthread_mutex_unlock(&w->mu);
-	return b;
-}
+int calworker_busy(struct calworker *w) { return w ? handover_busy(&w->ho) : 0; }
 
 int calworker_take(struct calworker *w, struct calworker_result *out)
 {
 	if (!w || !out)
 		return EC_EARG;
-	if (!w->started)
-		return EC_EAGAIN;
-	pthread_mutex_lock(&w->mu);
-	if (w->state != 2) {
-		pthread_mutex_unlock(&w->mu);
-		return EC_EAGAIN;
-	}
-	*out = w->res;
-	w->state = 0;
-	uint64_t v;
-	if (read(w->efd, &v, sizeof v) < 0) {
-		/* EAGAIN: nothing to clear */
-	}
-	pthread_mutex_unlock(&w->mu);
-	return EC_OK;
+	return handover_take(&w->ho, out, &w->res, sizeof *out);
 }
 
 void calworker_stop(struct calworker *w)
 {
-	if (!w || !w->started)
-		return;
-	pthread_mutex_lock(&w->mu);
-	w->stop = 1;
-	if (w->state == 1 && !w->committed) {
-		w->cancelled = 1;
-		atomic_store(&w->cancel_flag, 1);
-	}
-	pthread_cond_signal(&w->cv);
-	pthread_mutex_unlock(&w->mu);
-	pthread_join(w->thread, NULL);
-	close(w->efd);
-	w->efd = -1;
-	w->started = 0;
+	if (w)
+		handover_stop(&w->ho);
 }
