@@ -8,19 +8,11 @@
 set -u
 here=$(cd "$(dirname "$0")" && pwd)
 . "$here/lib_ndi_it.sh"
+. "$here/lib_ndi_track.sh"
 ndi_setup "${1:-}"
 ndi_roms 3
 
-awk 'BEGIN {
-	print "t,tool,qw,qx,qy,qz,x,y,z"
-	for (k = 0; k <= 840; k++) for (j = 0; j < 3; j++) {
-		t = k / 60; a = 0.7 * sin(0.5 * t + j) + 0.2 * j
-		ax = sin(0.3 * t + j); ay = cos(0.2 * t); az = 0.6 + 0.2 * j
-		n = sqrt(ax * ax + ay * ay + az * az); s = sin(a / 2)
-		printf "%.17g,%d,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g\n", t, j, cos(a / 2), s * ax / n, s * ay / n, s * az / n,
-			150 * cos(0.4 * t + j), 90 * sin(0.6 * t) - 20 * j, -1350 + 80 * sin(0.25 * t + j)
-	}
-}' >"$WORK/traj.csv"
+ndi_trajectory "$WORK/traj.csv"
 
 # track.csv against the emulator's frame log: a session ends where the frame number goes
 # back (the device restarts its counter for each client); key = session, frame, tool.
@@ -58,12 +50,9 @@ expect_eq "breaks seen by the emulator" "$(kv "$WORK/sim.stats" breaks)" 0
 expect_eq "CRC errors" "$(kv "$WORK/track.cnt" crc_errors)" 0
 expect_eq "mode" "$(kv "$WORK/track.cnt" mode)" BX
 expect_eq "final state" "$(kv "$WORK/track.cnt" state_final)" TRACKING
-lost=$(kv "$WORK/track.cnt" frames_lost)
-stalled=$(kv "$WORK/track.cnt" frames_lost_stalled)
+expect_lost_explained "frames lost within a session not explained by a measured stall"
 down=$(kv "$WORK/track.cnt" frames_lost_down)
 printed=$(kv "$WORK/track.cnt" frames_printed)
-expect_eq "frames lost within a session not explained by a measured stall" $((lost - stalled)) 0
-[ "$lost" = 0 ] || echo "  info $lost frame(s) lost during host stalls (load: $(cut -d' ' -f1-3 /proc/loadavg))"
 expect_ge "frames lost while the link was down (counted)" "$down" 1
 echo "  info down for $down frame(s) = $(awk -v d="$down" 'BEGIN { printf "%.0f", d * 1000 / 60 }') ms (back-off 100 ms + connect + set-up)"
 # every frame period from the first frame to the last: printed, lost in a session or lost down

@@ -10,20 +10,11 @@
 set -u
 here=$(cd "$(dirname "$0")" && pwd)
 . "$here/lib_ndi_it.sh"
+. "$here/lib_ndi_track.sh"
 ndi_setup "${1:-}"
 ndi_roms 3
 
-# trajectory: 3 tools, one row per frame (t = k/60 exactly), 14 s
-awk 'BEGIN {
-	print "t,tool,qw,qx,qy,qz,x,y,z"
-	for (k = 0; k <= 840; k++) for (j = 0; j < 3; j++) {
-		t = k / 60; a = 0.7 * sin(0.5 * t + j) + 0.2 * j
-		ax = sin(0.3 * t + j); ay = cos(0.2 * t); az = 0.6 + 0.2 * j
-		n = sqrt(ax * ax + ay * ay + az * az); s = sin(a / 2)
-		printf "%.17g,%d,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g\n", t, j, cos(a / 2), s * ax / n, s * ay / n, s * az / n,
-			150 * cos(0.4 * t + j), 90 * sin(0.6 * t) - 20 * j, -1350 + 80 * sin(0.25 * t + j)
-	}
-}' >"$WORK/traj.csv"
+ndi_trajectory "$WORK/traj.csv"
 
 # compare track.csv with the trajectory: tol_q absolute, tol_t relative + tol_t_abs mm
 compare_traj() { # first_frame tol_q tol_t_rel tol_t_abs
@@ -56,10 +47,7 @@ expect_eq "track exit status" $rc 0
 expect_eq "frames" "$(kv "$WORK/track.cnt" frames_printed)" 600
 # A frame can only be lost when the machine stalls a process for more than half a period
 # (seen under heavy load even at real-time priority); the driver counts those apart.
-lost=$(kv "$WORK/track.cnt" frames_lost)
-stalled=$(kv "$WORK/track.cnt" frames_lost_stalled)
-expect_eq "frames lost not explained by a measured stall" $((lost - stalled)) 0
-[ "$lost" = 0 ] || echo "  info $lost frame(s) lost during host stalls (load: $(cut -d' ' -f1-3 /proc/loadavg))"
+expect_lost_explained "frames lost not explained by a measured stall"
 expect_eq "CRC errors" "$(kv "$WORK/track.cnt" crc_errors)" 0
 expect_eq "timeouts" "$(kv "$WORK/track.cnt" timeouts)" 0
 expect_eq "reconnects" "$(kv "$WORK/track.cnt" reconnects)" 0
@@ -95,9 +83,7 @@ expect_eq "mode" "$(kv "$WORK/track.cnt" mode)" TX
 expect_eq "TX replies sent" "$(( $(kv "$WORK/sim.stats" tx_replies) > 0 ))" 1
 # TX with 2 tools takes 13 ms of the 16.7 ms period at 115200: a host stall loses a frame
 # (seen at load 6); such frames are counted apart, any other lost frame is a failure
-lost=$(kv "$WORK/track.cnt" frames_lost)
-expect_eq "frames lost not explained by a measured stall" $((lost - $(kv "$WORK/track.cnt" frames_lost_stalled))) 0
-[ "$lost" = 0 ] || echo "  info $lost frame(s) lost during host stalls (load: $(cut -d' ' -f1-3 /proc/loadavg))"
+expect_lost_explained "frames lost not explained by a measured stall"
 first=$(kv "$WORK/sim.stats" first_tracking_frame)
 # TX carries 4 decimals of q (then normalized: 1e-4) and 2 of mm (0.005 mm + 1e-6)
 read -r n bad missing notvalid mq mt < <(compare_traj "$first" 1e-4 0 0.005001)
