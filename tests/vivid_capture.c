@@ -15,7 +15,8 @@
  *       convert to limited range; mean residual < 2 grey levels) and is dumped as hex between "FRAME 640 480" and "END" so that the host
  *       can run `endocal pose` on what went through V4L2.
  * The V4L2 definitions for the output side come from including v4l2_source.c itself
- * (the house rule: only that file includes <linux/videodev2.h>).
+ * (the house rule: only that file includes <linux/videodev2.h>); the loop's set-up is
+ * vivid_loop.h's, shared with the cart VM's feeder.
  *
  * vivid offers no MJPEG; the JPEG decoder (src/io/jpeg.c, TurboJPEG) is linked anyway,
  * statically, as the V4L2 source needs it.
@@ -32,6 +33,7 @@
 #include "endocal/image_source.h"
 
 #include "../src/io/v4l2_source.c"
+#include "vivid_loop.h"
 
 static int64_t now_ns(void)
 {
@@ -127,45 +129,6 @@ static int run(const char *dev, uint32_t fourcc, const char *name, int frames)
 	return bad;
 }
 
-static int find_io(int fd, int output, const char *name)
-{
-	for (uint32_t i = 0; i < 16; i++) {
-		if (output) {
-			struct v4l2_output o;
-			memset(&o, 0, sizeof o);
-			o.index = i;
-			if (ioctl(fd, VIDIOC_ENUMOUTPUT, &o) < 0)
-				return -1;
-			if (strstr((const char *)o.name, name))
-				return (int)i;
-		} else {
-			struct v4l2_input in;
-			memset(&in, 0, sizeof in);
-			in.index = i;
-			if (ioctl(fd, VIDIOC_ENUMINPUT, &in) < 0)
-				return -1;
-			if (strstr((const char *)in.name, name))
-				return (int)i;
-		}
-	}
-	return -1;
-}
-
-static int set_ctrl_by_name(int fd, const char *name, int value)
-{
-	struct v4l2_queryctrl q;
-	memset(&q, 0, sizeof q);
-	q.id = V4L2_CTRL_FLAG_NEXT_CTRL;
-	while (ioctl(fd, VIDIOC_QUERYCTRL, &q) == 0) {
-		if (!strcmp((const char *)q.name, name)) {
-			struct v4l2_control c = {q.id, value};
-			return ioctl(fd, VIDIOC_S_CTRL, &c);
-		}
-		q.id |= V4L2_CTRL_FLAG_NEXT_CTRL;
-	}
-	return -1;
-}
-
 #define LW 640
 #define LH 480
 
@@ -180,64 +143,11 @@ static int loop_test(const char *cap, const char *out, const char *pgm)
 		return 1;
 	}
 	fclose(f);
-	int fc = open(cap, O_RDWR), fo = open(out, O_RDWR | O_NONBLOCK);
-	if (fc < 0 || fo < 0) {
-		printf("vivid_loop: cannot open %s / %s\n", cap, out);
+	struct vivid_loop loop;
+	if (vivid_loop_start(&loop, "vivid_loop", cap, out, LW, LH, 2, img))
 		return 1;
-	}
-	int in = find_io(fc, 0, "HDMI"), on = find_io(fo, 1, "HDMI");
-	if (in < 0 || on < 0 || ioctl(fc, VIDIOC_S_INPUT, &in) < 0 || ioctl(fo, VIDIOC_S_OUTPUT, &on) < 0) {
-		printf("vivid_loop: no HDMI input/output to loop through (%d, %d)\n", in, on);
-		return 1;
-	}
-	/* vivid writes its status text over the top-left of captured frames unless told not to */
-	if (set_ctrl_by_name(fc, "Loop Video", 1) < 0 || set_ctrl_by_name(fc, "OSD Text Mode", 2) < 0) {
-		printf("vivid_loop: cannot switch on Loop Video / switch off the OSD text\n");
-		return 1;
-	}
-	close(fc);
-	struct v4l2_format fmt;
-	memset(&fmt, 0, sizeof fmt);
-	fmt.type = V4L2_BUF_TYPE_VIDEO_OUTPUT;
-	fmt.fmt.pix.width = LW;
-	fmt.fmt.pix.height = LH;
-	fmt.fmt.pix.pixelformat = V4L2_PIX_FMT_YUYV;
-	fmt.fmt.pix.field = V4L2_FIELD_NONE;
-	if (ioctl(fo, VIDIOC_S_FMT, &fmt) < 0 || fmt.fmt.pix.width != LW || fmt.fmt.pix.height != LH) {
-		printf("vivid_loop: output S_FMT failed or changed the size\n");
-		return 1;
-	}
-	uint32_t bpl = fmt.fmt.pix.bytesperline;
-	struct v4l2_requestbuffers req = {.count = 2, .type = V4L2_BUF_TYPE_VIDEO_OUTPUT, .memory = V4L2_MEMORY_MMAP};
-	if (ioctl(fo, VIDIOC_REQBUFS, &req) < 0 || req.count < 2) {
-		printf("vivid_loop: output REQBUFS failed\n");
-		return 1;
-	}
-	for (uint32_t i = 0; i < req.count && i < 2; i++) {
-		struct v4l2_buffer b;
-		memset(&b, 0, sizeof b);
-		b.type = V4L2_BUF_TYPE_VIDEO_OUTPUT;
-		b.memory = V4L2_MEMORY_MMAP;
-		b.index = i;
-		if (ioctl(fo, VIDIOC_QUERYBUF, &b) < 0)
-			return 1;
-		uint8_t *p = mmap(NULL, b.length, PROT_READ | PROT_WRITE, MAP_SHARED, fo, b.m.offset);
-		if (p == MAP_FAILED)
-			return 1;
-		for (int r = 0; r < LH; r++)
-			for (int c = 0; c < LW; c++) {
-				p[r * bpl + 2 * c] = img[r * LW + c];
-				p[r * bpl + 2 * c + 1] = 128;
-			}
-		b.bytesused = bpl * LH;
-		if (ioctl(fo, VIDIOC_QBUF, &b) < 0)
-			return 1;
-	}
-	enum v4l2_buf_type t = V4L2_BUF_TYPE_VIDEO_OUTPUT;
-	if (ioctl(fo, VIDIOC_STREAMON, &t) < 0) {
-		printf("vivid_loop: output STREAMON failed\n");
-		return 1;
-	}
+	int fo = loop.fo;
+	uint32_t bpl = loop.bpl;
 	struct image_v4l2_config c = {.device = cap, .width = LW, .height = LH, .fourcc = IMAGE_FMT_YUYV};
 	struct image_source *src;
 	char err[IMAGE_ERR_LEN] = "";

@@ -16,7 +16,8 @@
  * (settings the driver keeps after close), so endocald finds a looping camera.
  * Prints "vivid_feed: streaming" once the output runs; runs until killed.
  * The V4L2 definitions come from including v4l2_source.c, as in vivid_capture.c (the
- * house rule: only that file includes <linux/videodev2.h>).
+ * house rule: only that file includes <linux/videodev2.h>); the loop's set-up is
+ * tests/vivid_loop.h's, shared with vivid_capture.c.
  */
 #include <fcntl.h>
 #include <math.h>
@@ -34,6 +35,7 @@
 #include "endocal/image_source.h"
 
 #include "../../src/io/v4l2_source.c"
+#include "../vivid_loop.h"
 
 int vision_jpeg_decode(const uint8_t *data, size_t n, uint8_t *grey, uint32_t width, uint32_t height, uint32_t stride)
 {
@@ -51,40 +53,6 @@ static int64_t mono_ns(void)
 	struct timespec t;
 	clock_gettime(CLOCK_MONOTONIC, &t);
 	return (int64_t)t.tv_sec * 1000000000 + t.tv_nsec;
-}
-
-static int find_io(int fd, int output, const char *name)
-{
-	for (uint32_t i = 0; i < 16; i++) {
-		char nm[64] = "";
-		if (output) {
-			struct v4l2_output o = {.index = i};
-			if (ioctl(fd, VIDIOC_ENUMOUTPUT, &o) < 0)
-				return -1;
-			snprintf(nm, sizeof nm, "%s", (const char *)o.name);
-		} else {
-			struct v4l2_input in = {.index = i};
-			if (ioctl(fd, VIDIOC_ENUMINPUT, &in) < 0)
-				return -1;
-			snprintf(nm, sizeof nm, "%s", (const char *)in.name);
-		}
-		if (strstr(nm, name))
-			return (int)i;
-	}
-	return -1;
-}
-
-static int set_ctrl(int fd, const char *name, int value)
-{
-	struct v4l2_queryctrl q = {.id = V4L2_CTRL_FLAG_NEXT_CTRL};
-	while (ioctl(fd, VIDIOC_QUERYCTRL, &q) == 0) {
-		if (!strcmp((const char *)q.name, name)) {
-			struct v4l2_control c = {q.id, value};
-			return ioctl(fd, VIDIOC_S_CTRL, &c);
-		}
-		q.id |= V4L2_CTRL_FLAG_NEXT_CTRL;
-	}
-	return -1;
 }
 
 static int64_t read_epoch(const char *path, int64_t old)
@@ -122,55 +90,11 @@ int main(int argc, char **argv)
 		printf("vivid_feed: mmap failed\n");
 		return 1;
 	}
-	int fc = open(cap, O_RDWR), fo = open(out, O_RDWR | O_NONBLOCK);
-	if (fc < 0 || fo < 0) {
-		printf("vivid_feed: cannot open %s / %s\n", cap, out);
+	struct vivid_loop loop;
+	if (vivid_loop_start(&loop, "vivid_feed", cap, out, W, H, NBUF, NULL))
 		return 1;
-	}
-	int in = find_io(fc, 0, "HDMI"), on = find_io(fo, 1, "HDMI");
-	if (in < 0 || on < 0 || ioctl(fc, VIDIOC_S_INPUT, &in) < 0 || ioctl(fo, VIDIOC_S_OUTPUT, &on) < 0) {
-		printf("vivid_feed: no HDMI input/output to loop through (%d, %d)\n", in, on);
-		return 1;
-	}
-	if (set_ctrl(fc, "Loop Video", 1) < 0 || set_ctrl(fc, "OSD Text Mode", 2) < 0) {
-		printf("vivid_feed: cannot switch on Loop Video / switch off the OSD text\n");
-		return 1;
-	}
-	close(fc);
-	struct v4l2_format fmt = {.type = V4L2_BUF_TYPE_VIDEO_OUTPUT};
-	fmt.fmt.pix.width = (uint32_t)W;
-	fmt.fmt.pix.height = (uint32_t)H;
-	fmt.fmt.pix.pixelformat = V4L2_PIX_FMT_YUYV;
-	fmt.fmt.pix.field = V4L2_FIELD_NONE;
-	if (ioctl(fo, VIDIOC_S_FMT, &fmt) < 0 || fmt.fmt.pix.width != (uint32_t)W || fmt.fmt.pix.height != (uint32_t)H) {
-		printf("vivid_feed: output S_FMT %dx%d YUYV refused\n", W, H);
-		return 1;
-	}
-	uint32_t bpl = fmt.fmt.pix.bytesperline;
-	struct v4l2_requestbuffers req = {.count = NBUF, .type = V4L2_BUF_TYPE_VIDEO_OUTPUT, .memory = V4L2_MEMORY_MMAP};
-	if (ioctl(fo, VIDIOC_REQBUFS, &req) < 0 || req.count < 2) {
-		printf("vivid_feed: output REQBUFS failed\n");
-		return 1;
-	}
-	uint8_t *map[NBUF];
+	int fo = loop.fo;
 	int64_t epoch = read_epoch(epoch_file, 0), next_read = mono_ns() + 1000000000;
-	for (uint32_t i = 0; i < req.count && i < NBUF; i++) {
-		struct v4l2_buffer b = {.type = V4L2_BUF_TYPE_VIDEO_OUTPUT, .memory = V4L2_MEMORY_MMAP, .index = i};
-		if (ioctl(fo, VIDIOC_QUERYBUF, &b) < 0)
-			return 1;
-		map[i] = mmap(NULL, b.length, PROT_READ | PROT_WRITE, MAP_SHARED, fo, b.m.offset);
-		if (map[i] == MAP_FAILED)
-			return 1;
-		memset(map[i], 128, b.length);
-		b.bytesused = bpl * (uint32_t)H;
-		if (ioctl(fo, VIDIOC_QBUF, &b) < 0)
-			return 1;
-	}
-	enum v4l2_buf_type t = V4L2_BUF_TYPE_VIDEO_OUTPUT;
-	if (ioctl(fo, VIDIOC_STREAMON, &t) < 0) {
-		printf("vivid_feed: output STREAMON failed\n");
-		return 1;
-	}
 	printf("vivid_feed: streaming %ld frames of %dx%d at %g Hz into %s, looped to %s\n", n, W, H, rate, out, cap);
 	fflush(stdout);
 	unsigned long long shown = 0;
@@ -191,14 +115,8 @@ int main(int argc, char **argv)
 			long k = 0;
 			if (epoch > 0 && now > epoch)
 				k = (long)llround((double)(now - epoch) * 1e-9 * rate) % n;
-			const uint8_t *g = frames + (size_t)k * fsz;
-			uint8_t *d = map[b.index];
-			for (int r = 0; r < H; r++)
-				for (int c = 0; c < W; c++) {
-					d[r * bpl + 2 * c] = g[r * W + c];
-					d[r * bpl + 2 * c + 1] = 128;
-				}
-			b.bytesused = bpl * (uint32_t)H;
+			vivid_loop_fill(&loop, b.index, frames + (size_t)k * fsz);
+			b.bytesused = loop.bpl * (uint32_t)H;
 			ioctl(fo, VIDIOC_QBUF, &b);
 			shown++;
 		}
