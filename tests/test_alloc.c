@@ -9,15 +9,13 @@
  * candidates (16 x 4096 pairs); and a whole timeoffset_calibrate (coarse offset, pairing,
  * joint refinement of X, G and the offset, the calibrations around it).
  *
- * How it sees allocations: this executable defines the allocator itself (malloc,
- * calloc, realloc, free, memalign, posix_memalign, aligned_alloc, valloc, pvalloc),
- * forwarding to glibc's __libc_* entry points. The dynamic linker binds every
- * reference in the process to these definitions, so besides our objects it counts
+ * How it sees allocations: this executable defines the allocator itself
+ * (alloc_count.h, shared with test_daemon_alloc.c), so besides our objects it counts
  * the allocations of the shared libraries too: libstdc++'s operator new and new[]
  * (Eigen's heap objects), OpenCV's aligned buffers (posix_memalign), and glibc's own
- * strdup, strndup, asprintf, fopen... (glibc calls malloc through its PLT precisely so
- * that a replacement sees them). test_counting_works proves each of those routes
- * counts. Counting is armed only around the calibration (cmocka allocates too).
+ * strdup, strndup, asprintf, fopen... test_counting_works proves each of those routes
+ * counts. Counting is armed only around the calibration (cmocka allocates too), for
+ * every thread of the process.
  *
  * What it cannot see: memory mapped directly with mmap/brk (no library on this path
  * does), allocations made inside glibc through its private __libc_malloc (dlopen and
@@ -42,101 +40,9 @@
 
 #include "handeye_synth.h"
 
-#if defined(__SANITIZE_ADDRESS__)
-#define COUNTING 0
-#elif defined(__has_feature)
-#if __has_feature(address_sanitizer)
-#define COUNTING 0
-#endif
-#endif
-#ifndef COUNTING
-#define COUNTING 1
-#endif
+#include "alloc_count.h"
 
-/* volatile: GCC knows malloc as a builtin that touches no user memory, and would
- * otherwise move these stores and loads across the calls it counts */
-static volatile int armed;
-static volatile unsigned long n_alloc, n_free;
-
-#if COUNTING
-void *__libc_malloc(size_t n);
-void *__libc_calloc(size_t k, size_t n);
-void *__libc_realloc(void *p, size_t n);
-void __libc_free(void *p);
-void *__libc_memalign(size_t a, size_t n);
-
-void *malloc(size_t n);
-void *calloc(size_t k, size_t n);
-void *realloc(void *p, size_t n);
-void free(void *p);
-void *memalign(size_t a, size_t n);
-int posix_memalign(void **out, size_t a, size_t n);
-void *aligned_alloc(size_t a, size_t n);
-void *valloc(size_t n);
-void *pvalloc(size_t n);
-
-static void count(void) { n_alloc = n_alloc + (unsigned long)armed; }
-
-void *malloc(size_t n)
-{
-	count();
-	return __libc_malloc(n);
-}
-
-void *calloc(size_t k, size_t n)
-{
-	count();
-	return __libc_calloc(k, n);
-}
-
-void *realloc(void *p, size_t n)
-{
-	count();
-	return __libc_realloc(p, n);
-}
-
-void free(void *p)
-{
-	n_free = n_free + (unsigned long)(armed && p);
-	__libc_free(p);
-}
-
-void *memalign(size_t a, size_t n)
-{
-	count();
-	return __libc_memalign(a, n);
-}
-
-int posix_memalign(void **out, size_t a, size_t n)
-{
-	count();
-	if (a < sizeof(void *) || (a & (a - 1)))
-		return EINVAL;
-	void *p = __libc_memalign(a, n);
-	if (!p)
-		return ENOMEM;
-	*out = p;
-	return 0;
-}
-
-void *aligned_alloc(size_t a, size_t n)
-{
-	count();
-	return __libc_memalign(a, n);
-}
-
-void *valloc(size_t n)
-{
-	count();
-	return __libc_memalign(4096, n);
-}
-
-void *pvalloc(size_t n)
-{
-	count();
-	return __libc_memalign(4096, (n + 4095) & ~(size_t)4095);
-}
-#endif
+#define COUNTING ALLOC_COUNTING
 
 static struct ec_session S;
 static struct ec_motion M[EC_MAX_MOTIONS];

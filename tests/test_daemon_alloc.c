@@ -43,61 +43,9 @@ int main(void)
 #define MIN_TRACKER_FRAMES 150 /* in the stretch: 60 Hz * 4 s with margin */
 #define MIN_PAIRS 10
 
-/* ---- the interposer ---- */
-
-void *__libc_malloc(size_t n);
-void *__libc_calloc(size_t k, size_t n);
-void *__libc_realloc(void *p, size_t n);
-void *__libc_memalign(size_t a, size_t n);
-void *memalign(size_t a, size_t n);
-void __libc_free(void *p);
-
-/* volatile: GCC knows malloc as a builtin that reads no user memory and would drop
- * the stores around it */
-static __thread volatile int armed;
-static volatile unsigned long n_alloc;
-
-static void count(void)
-{
-	if (armed)
-		__atomic_add_fetch(&n_alloc, 1, __ATOMIC_RELAXED);
-}
-
-void *malloc(size_t n)
-{
-	count();
-	return __libc_malloc(n);
-}
-void *calloc(size_t k, size_t n)
-{
-	count();
-	return __libc_calloc(k, n);
-}
-void *realloc(void *p, size_t n)
-{
-	count();
-	return __libc_realloc(p, n);
-}
-void free(void *p) { __libc_free(p); }
-void *memalign(size_t a, size_t n)
-{
-	count();
-	return __libc_memalign(a, n);
-}
-void *aligned_alloc(size_t a, size_t n)
-{
-	count();
-	return __libc_memalign(a, n);
-}
-int posix_memalign(void **out, size_t a, size_t n)
-{
-	count();
-	void *p = __libc_memalign(a, n);
-	if (!p)
-		return 12;   /* ENOMEM */
-	*out = p;
-	return 0;
-}
+/* the interposer (alloc_count.h), counting only the thread that arms it */
+#define ALLOC_COUNT_PER_THREAD
+#include "alloc_count.h"
 
 /* ---- set-up ---- */
 
