@@ -29,7 +29,8 @@
 # image (~1.2 GB, ~3 min to build) is cached in ${ENDOCAL_CART_VM_CACHE:-/var/cache/endocal/cart-vm}
 # and rebuilt only when its package list or recipe changes. Skips (exit 0, "skipped:")
 # only when a VM cannot be had here (not root, a tool or the Debian mirror missing).
-# ENDOCAL_CART_VM_KEEP=1 keeps the work folder (disk, console logs);
+# ENDOCAL_CART_VM_KEEP=1 keeps the work folder (disk, console logs); ENDOCAL_CART_VM_TOP=1 prints
+# the guest's busiest threads every 30 s;
 # ENDOCAL_CART_VM_BOOT_TIMEOUT=S the limit for one boot (default 2400 s).
 set -euo pipefail
 build=$(cd "${1:?usage: it_cart_vm.sh BUILD}" && pwd)
@@ -98,13 +99,15 @@ gcc -std=c11 -O2 -D_GNU_SOURCE -Wall -Wextra -Werror -I"$top/include" -static "$
 	-lturbojpeg -lpthread -lm -o "$t/vivid_feed" ||
 	cv_fail "cannot build the feeder"
 # the cart's configuration: the packaged example with the VM's devices (vivid's capture node
-# is /dev/video0 with node_types=0x101; its output node /dev/video1 is the feeder's)
+# is /dev/video0 with node_types=0x101; its output node /dev/video1 is the feeder's; GREY on both
+# sides: vivid loops HDMI at 60 Hz, and under software emulation the YUYV copies and conversion
+# at that rate starved the guest: endocald's loop thread took 52-67% of a vCPU, commands took minutes)
 sed -e 's|^serial\.port *=.*|serial.port = "/dev/ttyS1"|' \
     -e 's|^camera\.source *=.*|camera.source = v4l2|' \
     -e 's|^camera\.device *=.*|camera.device = "/dev/video0"|' \
     -e 's|^camera\.width *=.*|camera.width = 640|' \
     -e 's|^camera\.height *=.*|camera.height = 480|' \
-    -e 's|^camera\.format *=.*|camera.format = YUYV|' \
+    -e 's|^camera\.format *=.*|camera.format = GREY|' \
     -e "s|^tracker\\.rt_priority *=.*|tracker.rt_priority = $rt_prio|" \
     -e 's|^calib\.n_motions *=.*|calib.n_motions = 300|' "$top/systemd/endocald.conf" >"$t/endocald.conf"
 "$build/bin/endocald" --config "$t/endocald.conf" --set tool="$t/scope.rom" --set camera.intrinsics="$t/camera.yaml" \
@@ -127,7 +130,7 @@ boot() {
 	t0=$(date +%s.%N)
 	timeout "$boot_timeout" qemu-system-x86_64 -accel tcg -cpu max -m 1024 -smp 2 -display none -nodefaults -no-reboot \
 		-kernel "$BASE_KERNEL" -initrd "$BASE_INITRD" \
-		-append "root=/dev/vda rw console=ttyS0 quiet systemd.show_status=0 panic=-1 endocal_it=$phase $extra" \
+		-append "root=/dev/vda rw console=ttyS0 quiet loglevel=3 systemd.show_status=0 panic=-1 endocal_it=$phase $extra${ENDOCAL_CART_VM_TOP:+ endocal_it_top=1}" \
 		-drive "file=$work/disk.img,format=raw,if=virtio,cache=none" \
 		-drive "file=$work/test.img,format=raw,if=virtio,readonly=on" \
 		-serial "file:$raw" -serial pty </dev/null >"$work/qemu-$boot_n.out" 2>&1 &

@@ -144,7 +144,7 @@ static int loop_test(const char *cap, const char *out, const char *pgm)
 	}
 	fclose(f);
 	struct vivid_loop loop;
-	if (vivid_loop_start(&loop, "vivid_loop", cap, out, LW, LH, 2, img))
+	if (vivid_loop_start(&loop, "vivid_loop", cap, out, LW, LH, V4L2_PIX_FMT_YUYV, 2, img))
 		return 1;
 	int fo = loop.fo;
 	uint32_t bpl = loop.bpl;

@@ -12,12 +12,14 @@
  *   vivid_loop_start  switches the capture node CAP to its HDMI input with Loop Video on
  *                     and the OSD text off (settings vivid keeps after close: the
  *                     capture node is closed again, for whoever captures), opens the
- *                     output node OUT (non-blocking) on its HDMI output at W x H YUYV,
+ *                     output node OUT (non-blocking) on its HDMI output at W x H in
+ *                     FOURCC (V4L2_PIX_FMT_YUYV, or V4L2_PIX_FMT_GREY: vivid loops only
+ *                     when the capture side is set to the same format),
  *                     maps up to nbuf (<= VIVID_LOOP_MAXBUF) buffers, fills each with
  *                     GREY (W x H 8-bit) or mid-grey when GREY is NULL, queues them and
  *                     starts streaming. Returns 0, or 1 after printing "WHO: reason".
  *   vivid_loop_fill   writes the grey image into output buffer INDEX as YUYV (Y = grey,
- *                     U = V = 128).
+ *                     U = V = 128), or as it is (GREY).
  * Nothing is freed: the programs run until they exit.
  */
 #ifndef ENDOCAL_TESTS_VIVID_LOOP_H
@@ -35,6 +37,7 @@
 struct vivid_loop {
 	int fo;                    /* the output node */
 	int w, h;
+	uint32_t fourcc;           /* V4L2_PIX_FMT_YUYV or V4L2_PIX_FMT_GREY */
 	uint32_t bpl;              /* bytes per line of an output buffer */
 	uint32_t n;                /* buffers mapped */
 	uint8_t *map[VIVID_LOOP_MAXBUF];
@@ -78,16 +81,24 @@ static int vivid_set_ctrl(int fd, const char *name, int value)
 
 static void vivid_loop_fill(const struct vivid_loop *l, uint32_t index, const uint8_t *grey)
 {
-	uint8_t *d = l->map[index];
-	for (int r = 0; r < l->h; r++)
-		for (int c = 0; c < l->w; c++) {
-			d[r * l->bpl + 2 * c] = grey[r * l->w + c];
-			d[r * l->bpl + 2 * c + 1] = 128;
+	/* one 16-bit store per pixel (Y, then U or V = 128), which the compiler vectorises: the
+	 * cart VM's feeder fills 60 frames a second under software emulation */
+	for (int r = 0; r < l->h; r++) {
+		uint8_t *d = l->map[index] + (size_t)r * l->bpl;
+		const uint8_t *g = grey + (size_t)r * l->w;
+		if (l->fourcc == V4L2_PIX_FMT_GREY) {
+			memcpy(d, g, (size_t)l->w);
+			continue;
 		}
+		for (int c = 0; c < l->w; c++) {
+			uint16_t v = (uint16_t)(g[c] | 0x8000u);
+			memcpy(d + 2 * c, &v, sizeof v);
+		}
+	}
 }
 
 static int vivid_loop_start(struct vivid_loop *l, const char *who, const char *cap, const char *out, int w, int h,
-			    uint32_t nbuf, const uint8_t *grey)
+			    uint32_t fourcc, uint32_t nbuf, const uint8_t *grey)
 {
 	int fc = open(cap, O_RDWR), fo = open(out, O_RDWR | O_NONBLOCK);
 	if (fc < 0 || fo < 0) {
@@ -108,13 +119,15 @@ static int vivid_loop_start(struct vivid_loop *l, const char *who, const char *c
 	struct v4l2_format fmt = {.type = V4L2_BUF_TYPE_VIDEO_OUTPUT};
 	fmt.fmt.pix.width = (uint32_t)w;
 	fmt.fmt.pix.height = (uint32_t)h;
-	fmt.fmt.pix.pixelformat = V4L2_PIX_FMT_YUYV;
+	fmt.fmt.pix.pixelformat = fourcc;
 	fmt.fmt.pix.field = V4L2_FIELD_NONE;
-	if (ioctl(fo, VIDIOC_S_FMT, &fmt) < 0 || fmt.fmt.pix.width != (uint32_t)w || fmt.fmt.pix.height != (uint32_t)h) {
-		printf("%s: output S_FMT %dx%d YUYV refused\n", who, w, h);
+	if (ioctl(fo, VIDIOC_S_FMT, &fmt) < 0 || fmt.fmt.pix.width != (uint32_t)w || fmt.fmt.pix.height != (uint32_t)h ||
+	    fmt.fmt.pix.pixelformat != fourcc) {
+		printf("%s: output S_FMT %dx%d %s refused\n", who, w, h, fourcc == V4L2_PIX_FMT_GREY ? "GREY" : "YUYV");
 		return 1;
 	}
 	l->fo = fo;
+	l->fourcc = fourcc;
 	l->w = w;
 	l->h = h;
 	l->bpl = fmt.fmt.pix.bytesperline;

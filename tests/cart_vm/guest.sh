@@ -86,6 +86,10 @@ set_epoch() {
 }
 
 id cartui >/dev/null 2>&1 || useradd -m -s /bin/sh cartui
+# ENDOCAL_CART_VM_TOP=1 on the host: the busiest threads every 30 s, to see what a slow boot waits on
+if grep -q 'endocal_it_top=1' /proc/cmdline; then
+	(while :; do sleep 30; top -b -n1 -H -w 150 | sed -n '1,3p;8,16p' | sed 's/^/IT: top /'; done) &
+fi
 say "phase=$phase begins uptime=$(up)"
 case $phase in
 install)
@@ -102,7 +106,7 @@ install)
 	[Service]
 	# the test disk, mounted here too: this runs before endocal-it.service mounts it
 	ExecStartPre=/bin/sh -c 'i=0; while { [ ! -c /dev/video1 ] || [ ! -b /dev/vdb ]; } && [ \$\$i -lt 300 ]; do sleep 0.2; i=\$\$((i + 1)); done; mkdir -p /run/it-feed; mountpoint -q /run/it-feed || mount -o ro /dev/vdb /run/it-feed'
-	ExecStart=/run/it-feed/vivid_feed /dev/video0 /dev/video1 /run/it-feed/frames.raw 640 480 30 /run/endocal-it.epoch
+	ExecStart=/run/it-feed/vivid_feed /dev/video0 /dev/video1 /run/it-feed/frames.raw 640 480 30 /run/endocal-it.epoch GREY
 	ExecStartPost=/bin/sh -c 'i=0; while ! grep -q streaming /run/endocal-it-feed.log && [ \$\$i -lt 300 ]; do sleep 0.2; i=\$\$((i + 1)); done'
 	StandardOutput=file:/run/endocal-it-feed.log
 

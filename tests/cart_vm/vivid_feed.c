@@ -3,7 +3,7 @@
  * frames of the tracker's session into vivid's HDMI output, which vivid loops back to its
  * HDMI capture input, the /dev/video node endocald opens with its own V4L2 source.
  *
- *   vivid_feed CAP OUT FRAMES.raw W H RATE EPOCH_FILE
+ *   vivid_feed CAP OUT FRAMES.raw W H RATE EPOCH_FILE [YUYV|GREY]
  *
  * FRAMES.raw: N frames of W x H 8-bit grey, frame k the session at k / RATE s
  * (frames_pack.c). EPOCH_FILE holds the CLOCK_MONOTONIC ns of session time 0 (the
@@ -14,6 +14,9 @@
  * daemon's camera latency (request latency measures it).
  * First: the capture node is switched to HDMI with Loop Video on and the OSD text off
  * (settings the driver keeps after close), so endocald finds a looping camera.
+ * The pixel format (default YUYV) must be the one the capture side is opened with: vivid
+ * loops only between equal formats. GREY halves what every step copies (vivid's loop, the
+ * daemon's conversion), which matters at vivid's 60 Hz HDMI rate under software emulation.
  * Prints "vivid_feed: streaming" once the output runs; runs until killed.
  * The V4L2 definitions come from including v4l2_source.c, as in vivid_capture.c (the
  * house rule: only that file includes <linux/videodev2.h>); the loop's set-up is
@@ -70,10 +73,11 @@ static int64_t read_epoch(const char *path, int64_t old)
 
 int main(int argc, char **argv)
 {
-	if (argc != 8) {
-		fprintf(stderr, "usage: vivid_feed CAP OUT FRAMES.raw W H RATE EPOCH_FILE\n");
+	if (argc != 8 && !(argc == 9 && (!strcmp(argv[8], "YUYV") || !strcmp(argv[8], "GREY")))) {
+		fprintf(stderr, "usage: vivid_feed CAP OUT FRAMES.raw W H RATE EPOCH_FILE [YUYV|GREY]\n");
 		return 2;
 	}
+	uint32_t fourcc = argc == 9 && !strcmp(argv[8], "GREY") ? V4L2_PIX_FMT_GREY : V4L2_PIX_FMT_YUYV;
 	const char *cap = argv[1], *out = argv[2], *epoch_file = argv[7];
 	int W = atoi(argv[4]), H = atoi(argv[5]);
 	double rate = atof(argv[6]);
@@ -91,11 +95,12 @@ int main(int argc, char **argv)
 		return 1;
 	}
 	struct vivid_loop loop;
-	if (vivid_loop_start(&loop, "vivid_feed", cap, out, W, H, NBUF, NULL))
+	if (vivid_loop_start(&loop, "vivid_feed", cap, out, W, H, fourcc, NBUF, NULL))
 		return 1;
 	int fo = loop.fo;
 	int64_t epoch = read_epoch(epoch_file, 0), next_read = mono_ns() + 1000000000;
-	printf("vivid_feed: streaming %ld frames of %dx%d at %g Hz into %s, looped to %s\n", n, W, H, rate, out, cap);
+	printf("vivid_feed: streaming %ld frames of %dx%d %s at %g Hz into %s, looped to %s\n", n, W, H,
+	       fourcc == V4L2_PIX_FMT_GREY ? "GREY" : "YUYV", rate, out, cap);
 	fflush(stdout);
 	unsigned long long shown = 0;
 	for (;;) {
