@@ -128,9 +128,11 @@ boot() {
 	CON=$work/console-$boot_n.log
 	: >"$raw"
 	t0=$(date +%s.%N)
+	# mitigations=off: no page-table isolation, whose address-space switch at every system call
+	# costs software emulation a flush of its translation cache (a test VM: nothing to protect)
 	timeout "$boot_timeout" qemu-system-x86_64 -accel tcg -cpu max -m 1024 -smp 2 -display none -nodefaults -no-reboot \
 		-kernel "$BASE_KERNEL" -initrd "$BASE_INITRD" \
-		-append "root=/dev/vda rw console=ttyS0 quiet loglevel=3 systemd.show_status=0 panic=-1 endocal_it=$phase $extra${ENDOCAL_CART_VM_TOP:+ endocal_it_top=1}" \
+		-append "root=/dev/vda rw console=ttyS0 quiet loglevel=3 mitigations=off systemd.show_status=0 panic=-1 endocal_it=$phase $extra${ENDOCAL_CART_VM_TOP:+ endocal_it_top=1}" \
 		-drive "file=$work/disk.img,format=raw,if=virtio,cache=none" \
 		-drive "file=$work/test.img,format=raw,if=virtio,readonly=on" \
 		-serial "file:$raw" -serial pty </dev/null >"$work/qemu-$boot_n.out" 2>&1 &

@@ -86,9 +86,22 @@ set_epoch() {
 }
 
 id cartui >/dev/null 2>&1 || useradd -m -s /bin/sh cartui
-# ENDOCAL_CART_VM_TOP=1 on the host: the busiest threads every 30 s, to see what a slow boot waits on
+# ENDOCAL_CART_VM_TOP=1 on the host: every 30 s the busiest threads and what the CPUs run
+# (sysrq l), straight to the console at a real-time priority above the daemon's, to see
+# what a slow boot waits on even when the journal cannot keep up
 if grep -q 'endocal_it_top=1' /proc/cmdline; then
-	(while :; do sleep 30; top -b -n1 -H -w 150 | sed -n '1,3p;8,16p' | sed 's/^/IT: top /'; done) &
+	(while :; do
+		sleep 30
+		{ echo "IT: top up $(up) load $(cut -d' ' -f1-3 /proc/loadavg)"
+		  ps -eLo tid,cls,rtprio,pcpu,stat,wchan:24,comm --sort=-pcpu | head -n 10 | sed 's/^/IT: top /'
+		  for t in /proc/$(pidof endocald 2>/dev/null | cut -d' ' -f1)/task/*; do
+			[ -r "$t/stat" ] && echo "IT: cpu up=$(up) tid=${t##*/} $(sed 's/.*) //' "$t/stat" | awk '{ print "utime=" $12, "stime=" $13 }')"
+		  done
+		  echo l >/proc/sysrq-trigger; sleep 1
+		  dmesg | tail -n 80 | grep -A14 'NMI backtrace for cpu' | grep -e 'Comm:' -e 'RIP:' -e '^ *\[[ 0-9.]*\]  [a-z_]' | tail -n 24 | sed 's/^/IT: bt /'
+		} >/dev/console 2>&1
+	done) &
+	chrt -f -p 50 $! >/dev/null 2>&1 || true
 fi
 say "phase=$phase begins uptime=$(up)"
 case $phase in
