@@ -157,6 +157,74 @@ static void test_joint(void **state)
 	}
 }
 
+/* The smoothed hand of the joint refinement: a local quadratic reproduces a quadratic
+ * motion (translation) exactly, its velocity is the derivative within a segment, and the
+ * variance factor is the sum of the squared weights: 1/3 on a sample and 0.29 midway
+ * inside the stream (7-point quadratic), 1 on the first sample (no neighbours before it). */
+static void test_smooth(void **state)
+{
+	(void)state;
+	static struct sync_sample h[40];
+	for (int j = 0; j < 40; j++) {
+		double s = j / 60.0;
+		h[j].t_ns = llround(s * 1e9);
+		h[j].valid = 1;
+		h[j].H.q = ec_quat_mul(ec_quat_from_rotvec(ec_v3(0.3 * s, 0, 0)), ec_quat_from_rotvec(ec_v3(0, 0, 0.1)));
+		h[j].H.t = ec_v3(1 + 20 * s - 30 * s * s, 5, -7 * s * s);
+	}
+	struct ec_pose P, P2;
+	double vel[6], v2[6], k, dk, k2, dk2;
+	int64_t t = h[20].t_ns;
+	assert_int_equal(timeoffset_interpolate_smooth(h, 40, 50 * MS, t, &P, vel, &k, &dk), EC_OK);
+	assert_double_equal(P.t.x, h[20].H.t.x, 1e-7);   /* stamps rounded to ns */
+	assert_double_equal(P.t.z, h[20].H.t.z, 1e-7);
+	assert_double_equal(ec_quat_angle_between(P.q, h[20].H.q), 0, 1e-9);
+	assert_double_equal(k, 1.0 / 3.0, 1e-9);
+	t = (h[20].t_ns + h[21].t_ns) / 2;
+	assert_int_equal(timeoffset_interpolate_smooth(h, 40, 50 * MS, t, &P, vel, &k, &dk), EC_OK);
+	assert_double_equal(k, 1.0 / 6.0 + 0.5 * 108.0 / 441.0, 1e-6);
+	assert_double_equal(dk, 0, 1e-12);   /* the variance is symmetric about midway */
+	assert_double_equal(vel[0], 0.3, 1e-6);   /* rad/s about x */
+	assert_int_equal(timeoffset_interpolate_smooth(h, 40, 50 * MS, t + MS, &P2, v2, &k2, &dk2), EC_OK);
+	assert_double_equal((P2.t.x - P.t.x) / 1e-3, vel[3], 1e-6);
+	assert_double_equal((k2 - k) / 1e6, 0.5 * (dk + dk2), 1e-12);
+	assert_int_equal(timeoffset_interpolate_smooth(h, 40, 50 * MS, h[0].t_ns, &P, vel, &k, &dk), EC_OK);
+	assert_double_equal(k, 1, 1e-12);
+	/* an invalid sample cuts the window: sample 18 smoothed over 17..19 only (linear, 1/3) */
+	h[16].valid = 0;
+	assert_int_equal(timeoffset_interpolate_smooth(h, 40, 50 * MS, h[18].t_ns, &P, vel, &k, &dk), EC_OK);
+	assert_double_equal(k, 1.0 / 3.0, 1e-9);
+	assert_int_equal(timeoffset_interpolate_smooth(h, 40, 50 * MS, h[15].t_ns + MS, &P, vel, &k, &dk), EC_ENOTFOUND);
+}
+
+/* Over twelve sessions (seeds 1..12, offset 8 ms: the camera stamps midway between
+ * tracker samples) the joint estimate's errors match its predicted sd: rms error 0.49
+ * ms, rms error / sd 1.01, the largest 1.33 ms (seed 4, whose eye noise alone puts it
+ * 1.5 ms off: the limit of 300 frames at this noise). With the raw hand stream
+ * interpolated (before the smoothing) the same seeds gave rms 0.72 ms and error / sd
+ * 2.04: the sd was optimistic and X paid for it. */
+static void test_joint_spread(void **state)
+{
+	(void)state;
+	double se = 0, sz = 0, worst = 0;
+	const int n = 12;
+	for (int seed = 1; seed <= n; seed++) {
+		streams(8, (uint64_t)seed, 300);
+		struct timeoffset_calib tc;
+		struct calib_report rep;
+		assert_int_equal(timeoffset_calibrate(hand, n_hand, eye, 300, NULL, 1, 0, NULL, &cw, &tw, &pairs, &rep, &tc),
+				 EC_OK);
+		double e = tc.joint.offset_ns / 1e6 - 8, z = e / (tc.offset_sd_ns / 1e6);
+		se += e * e, sz += z * z, worst = fmax(worst, fabs(e));
+	}
+	double rms = sqrt(se / n), rz = sqrt(sz / n);
+	print_message("joint over %d seeds at 8 ms: rms error %.3f ms, rms error/sd %.2f, largest %.3f ms\n", n, rms, rz,
+		      worst);
+	assert_true(rms < 0.6);
+	assert_true(rz < 1.5);
+	assert_true(worst < 1.6);
+}
+
 /* The offset column of the frame refinement (timeoffset.h) against central differences
  * of the residual, at an offset between tracker samples (the interpolation is smooth
  * within a segment), and the kappa gradient term against the difference of d2 with the
@@ -164,6 +232,7 @@ static void test_joint(void **state)
 static struct sync_sample off_hand[2000], off_eye[200];
 static struct ec_session off_s;
 static double off_vel[EC_MAX_FRAMES][6], off_kappa[EC_MAX_FRAMES], off_dkappa[EC_MAX_FRAMES];
+static struct timeoffset_smooth_seg off_seg[EC_MAX_FRAMES][2];
 static void test_offset_jacobian_matches_finite_differences(void **state)
 {
 	(void)state;
@@ -176,7 +245,9 @@ static void test_offset_jacobian_matches_finite_differences(void **state)
 	assert_int_equal(synth_generate_streams(&p, 60, 1, off_hand, 2000, &nh, off_eye, &tr), EC_OK);
 	uint32_t un;
 	assert_int_equal(timeoffset_pair(off_hand, nh, off_eye, 200, -50000000, 50000000, &off_s, &un), EC_OK);
-	struct he_offset oc = {off_hand, nh, 50000000, &off_s, off_vel, off_kappa, off_dkappa, 3e-6, 0.06,
+	for (uint32_t i = 0; i < EC_MAX_FRAMES; i++)
+		off_seg[i][0].a = off_seg[i][1].a = UINT32_MAX;
+	struct he_offset oc = {off_hand, nh, 50000000, &off_s, off_vel, off_kappa, off_dkappa, off_seg, 3e-6, 0.06,
 			       -50e6, 50e6, -50e6};
 	struct fset fs;
 	fs.s = &off_s;
@@ -256,7 +327,8 @@ int main(void)
 	const struct CMUnitTest tests[] = {
 		cmocka_unit_test(test_interpolate), cmocka_unit_test(test_coarse), cmocka_unit_test(test_too_smooth),
 		cmocka_unit_test(test_joint),       cmocka_unit_test(test_offset_jacobian_matches_finite_differences),
-		cmocka_unit_test(test_errors),
+		cmocka_unit_test(test_errors),      cmocka_unit_test(test_smooth),
+		cmocka_unit_test(test_joint_spread),
 	};
 	return cmocka_run_group_tests(tests, NULL, NULL);
 }

@@ -52,13 +52,22 @@
  * inverse Gauss-Newton matrix (the Cramer-Rao bound when the noise model holds). The
  * offset may move at most range_ns from its start; a step for which a frame's hand pose
  * cannot be interpolated is refused as a cost increase would be.
- * The interpolated hand pose (1 - u) h_a + u h_b carries kappa = (1 - u)^2 + u^2 times
- * the hand's noise variance: 1 on a tracker sample, 1/2 midway. Left out, the cost dips
- * wherever the camera stamps fall midway between tracker samples, a bias of up to a
- * few ms when the clocks are locked (seen: 3.5 ms on a 30/60 Hz session). So each
- * frame's covariance is the fitted one plus (kappa_i - mean kappa) times the hand
- * noise, which is measured on the hand stream itself (robust second differences of
- * consecutive samples, rotation and translation, per component).
+ * The hand stream is smoothed first (timeoffset_interpolate_smooth: a local quadratic
+ * over 7 samples at each of the two samples around t, then slerped): interpolating the
+ * raw samples, the segment's velocity carries sqrt(2) sigma / period of tracker noise
+ * (~8 deg/s at 0.1 deg, 60 Hz), which is an error in the variables the offset is
+ * fitted through: the estimates' errors were twice their predicted sd (24 synthetic
+ * sessions at 8 ms: rms 0.78 ms against a predicted 0.31) and X paid 0.08 deg per ms
+ * of it; smoothed, rms 0.51 ms against 0.40 predicted. The final pairs
+ * (timeoffset_calibrate) still interpolate the raw stream, as with an offset given.
+ * The interpolated value carries kappa = the sum of its weights squared times the
+ * hand's noise variance (1/3 on a sample, 0.29 midway; unsmoothed it would be 1 and
+ * 1/2). Left out, the cost dips wherever the camera stamps fall where kappa is
+ * lowest, a bias of up to a few ms when the clocks are locked (seen unsmoothed: 3.5
+ * ms on a 30/60 Hz session). So each frame's covariance is the fitted one plus
+ * (kappa_i - mean kappa) times the hand noise, which is measured on the hand stream
+ * itself (robust second differences of consecutive samples, rotation and translation,
+ * per component).
  *
  * Pure: no I/O, no allocation (the caller owns struct timeoffset_work, about 130 KiB at
  * EC_MAX_FRAMES 1024), no global state.
@@ -98,6 +107,40 @@ struct sync_sample {
  * (NULL hand with n > 0, NULL P). *P untouched unless EC_OK. */
 int timeoffset_interpolate(const struct sync_sample *hand, uint32_t n, int64_t max_gap_ns, int64_t t_ns,
 			   struct ec_pose *P, double vel[6], uint32_t *seg);
+
+/* The hand pose at t_ns as the joint refinement sees it: the hand stream smoothed, then
+ * interpolated. Each of the two samples a, b around t is replaced by a local
+ * least-squares polynomial through the samples a - m .. a + m (m up to
+ * TIMEOFFSET_SMOOTH_HALF, fewer near an end, a gap or an invalid sample; degree 2, or 1
+ * at m = 1, the sample itself at m = 0), evaluated at its own stamp (rotation in the
+ * tangent space at the sample), and the two smoothed samples are slerped as
+ * timeoffset_interpolate does. vel[6] is the velocity of that segment (as
+ * timeoffset_interpolate). *kappa = the variance of the value in units of one sample's
+ * noise variance (the samples' noise independent: the sum of the squared weights of the
+ * linear combination, 1/3 on a sample and 0.29 midway for m = 3, against 1 and 1/2
+ * unsmoothed), *dkappa_dt its derivative along t (per ns). Returns as
+ * timeoffset_interpolate; all outputs are required. */
+#define TIMEOFFSET_SMOOTH_HALF 3
+int timeoffset_interpolate_smooth(const struct sync_sample *hand, uint32_t n, int64_t max_gap_ns, int64_t t_ns,
+				  struct ec_pose *P, double vel[6], double *kappa, double *dkappa_dt);
+
+/* The same in two steps, so that a caller evaluating many t on few segments (the joint
+ * refinement's trial steps) smooths each segment once: timeoffset_smooth_segment fills
+ * *seg for the segment of t_ns (returns as timeoffset_interpolate), which covers
+ * (timeoffset_smooth_covers) t in [t_a, t_b); timeoffset_smooth_eval evaluates it at a t
+ * it covers. A segment with a = UINT32_MAX covers nothing. */
+struct timeoffset_smooth_seg {
+	uint32_t a;          /* the sample at or before t; UINT32_MAX: none */
+	int has_b;           /* 0: an exact hit of a sample with no segment after it */
+	int64_t ta, tb;
+	struct ec_pose Pa, Pb;   /* the smoothed samples a and a + 1 */
+	double saa, sbb, sab;    /* sums of their weights' products */
+};
+int timeoffset_smooth_segment(const struct sync_sample *hand, uint32_t n, int64_t max_gap_ns, int64_t t_ns,
+			      struct timeoffset_smooth_seg *seg);
+int timeoffset_smooth_covers(const struct timeoffset_smooth_seg *seg, int64_t t_ns);
+void timeoffset_smooth_eval(const struct timeoffset_smooth_seg *seg, int64_t t_ns, struct ec_pose *P, double vel[6],
+			    double *kappa, double *dkappa_dt);
 
 struct timeoffset_opts {
 	int64_t max_ns;       /* search +-max_ns (0: TIMEOFFSET_DEFAULT_MAX_NS) */
@@ -152,6 +195,7 @@ struct timeoffset_work {
 	double vel[EC_MAX_FRAMES][6];
 	double kappa[EC_MAX_FRAMES];
 	double dkappa[EC_MAX_FRAMES];
+	struct timeoffset_smooth_seg seg[EC_MAX_FRAMES][2];   /* each pair's last two smoothed hand segments */
 	double scratch[3 * TIMEOFFSET_NOISE_SAMPLES];
 };
 

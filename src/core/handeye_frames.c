@@ -178,20 +178,22 @@ static int oc_set_tau(const struct fset *fs, double tau_ns)
 	int64_t tau = (int64_t)llround(tau_ns);
 	for (uint32_t k = 0; k < fs->nf; k++) {
 		struct ec_pair *p = &oc->s->pair[fs->idx[k]];
-		uint32_t a;
 		int64_t t = p->t_ns - tau;
-		if (timeoffset_interpolate(oc->hand, oc->n_hand, oc->max_gap_ns, t, &p->H, oc->vel[fs->idx[k]], &a) !=
-		    EC_OK)
-			return 0;
-		/* variance factor of the hand noise of (1 - u) h_a + u h_b */
-		double u = a + 1 < oc->n_hand ? (double)(t - oc->hand[a].t_ns) / (double)(oc->hand[a + 1].t_ns -
-											oc->hand[a].t_ns)
-					      : 0;
-		u = fmin(fmax(u, 0), 1);
-		oc->kappa[fs->idx[k]] = (1 - u) * (1 - u) + u * u;
-		/* d kappa / d offset per ms: (4u - 2) du/d offset, du/d offset = -1 / (t_b - t_a) */
-		oc->dkappa[fs->idx[k]] =
-			a + 1 < oc->n_hand ? -(4 * u - 2) * 1e6 / (double)(oc->hand[a + 1].t_ns - oc->hand[a].t_ns) : 0;
+		double dk_dt;
+		struct timeoffset_smooth_seg *sg = oc->seg[fs->idx[k]];
+		if (!timeoffset_smooth_covers(&sg[0], t)) {
+			struct timeoffset_smooth_seg older = sg[1];
+			sg[1] = sg[0];
+			if (timeoffset_smooth_covers(&older, t))
+				sg[0] = older;
+			else if (timeoffset_smooth_segment(oc->hand, oc->n_hand, oc->max_gap_ns, t, &sg[0]) != EC_OK) {
+				sg[0].a = UINT32_MAX;
+				return 0;
+			}
+		}
+		timeoffset_smooth_eval(sg, t, &p->H, oc->vel[fs->idx[k]], &oc->kappa[fs->idx[k]], &dk_dt);
+		/* d kappa / d offset per ms: t = t_i - offset */
+		oc->dkappa[fs->idx[k]] = -dk_dt * 1e6;
 	}
 	oc->tau_ns = tau_ns;
 	return 1;

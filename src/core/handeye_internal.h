@@ -14,6 +14,7 @@
 
 #include "endocal/handeye.h"
 #include "endocal/motion.h"
+#include "endocal/timeoffset.h"
 #include "cancel_internal.h"
 
 /* the cancel test of the passes over the motions, every HANDEYE_CANCEL_STRIDE motions */
@@ -147,6 +148,9 @@ struct he_offset {
 	double (*vel)[6];         /* hand velocity at each pair (rad/s, mm/s) */
 	double *kappa;            /* hand noise variance factor at each pair: (1-u)^2 + u^2 */
 	double *dkappa;           /* its derivative along the offset, per ms */
+	struct timeoffset_smooth_seg (*seg)[2];   /* each pair's last two smoothed hand segments, the
+						     latest first (a = UINT32_MAX: none); a step back and
+						     forth across a sample (a kink) smooths nothing again */
 	double hr, ht;            /* the hand stream's noise variances (rad^2, mm^2 per component) */
 	double tau0_ns, range_ns; /* start, and the largest move from it */
 	double tau_ns;            /* the offset s holds the hand poses for */

@@ -90,6 +90,155 @@ int timeoffset_interpolate(const struct sync_sample *hand, uint32_t n, int64_t m
 	return EC_OK;
 }
 
+/* ---- the smoothed hand stream of the joint refinement ---------------------------- */
+
+/* Hand sample j smoothed by a local least-squares polynomial over the samples j - m ..
+ * j + m (m <= TIMEOFFSET_SMOOTH_HALF, as many as are valid and no more than max_gap_ns
+ * apart on both sides; degree 2 from m = 2, 1 at m = 1, the sample itself at m = 0),
+ * evaluated at t_j: the rotation in the tangent space at sample j (left increments,
+ * tracker frame), the translation per axis. The value is a linear combination of the
+ * samples with weights w[0 .. nk-1] on samples k0 .. k0 + nk - 1 (their sum is 1). */
+struct smooth_sample {
+	struct ec_pose P;
+	uint32_t k0, nk;
+	double w[2 * TIMEOFFSET_SMOOTH_HALF + 1];
+};
+
+static int step_ok(const struct sync_sample *h, uint32_t k, int64_t max_gap_ns)
+{
+	return h[k].valid && h[k + 1].valid && h[k + 1].t_ns - h[k].t_ns <= max_gap_ns;
+}
+
+static void smooth_sample(const struct sync_sample *h, uint32_t n, int64_t max_gap_ns, uint32_t j,
+			  struct smooth_sample *out)
+{
+	uint32_t m = 0;
+	while (m < TIMEOFFSET_SMOOTH_HALF && j >= m + 1 && j + m + 1 < n && step_ok(h, j - m - 1, max_gap_ns) &&
+	       step_ok(h, j + m, max_gap_ns))
+		m++;
+	out->k0 = j - m;
+	out->nk = 2 * m + 1;
+	if (m == 0) {
+		out->P = h[j].H;
+		out->w[0] = 1;
+		return;
+	}
+	/* weights of the fit's value at s = 0: w_k = phi_k . c with (sum phi phi^T) c = e0,
+	 * phi = (1, s, s^2), s in units of the window's mean spacing */
+	int deg = m >= 2 ? 2 : 1;
+	double scale = (double)(2 * m) / (double)(h[j + m].t_ns - h[j - m].t_ns);
+	double M[9] = {0}, sk[2 * TIMEOFFSET_SMOOTH_HALF + 1];
+	for (uint32_t i = 0; i < out->nk; i++) {
+		double s = (double)(h[j - m + i].t_ns - h[j].t_ns) * scale, phi[3] = {1, s, s * s};
+		sk[i] = s;
+		for (int r = 0; r <= deg; r++)
+			for (int c = 0; c <= deg; c++)
+				M[3 * r + c] += phi[r] * phi[c];
+	}
+	double c[3];
+	if (deg == 1) {
+		double det = M[0] * M[4] - M[1] * M[3];
+		c[0] = M[4] / det, c[1] = -M[3] / det, c[2] = 0;
+	} else {
+		/* first column of the inverse: cofactors of row 0 over the determinant */
+		double c0 = M[4] * M[8] - M[5] * M[7], c1 = M[5] * M[6] - M[3] * M[8], c2 = M[3] * M[7] - M[4] * M[6];
+		double det = M[0] * c0 + M[1] * c1 + M[2] * c2;
+		c[0] = c0 / det, c[1] = c1 / det, c[2] = c2 / det;
+	}
+	struct ec_quat qjc = ec_quat_conj(h[j].H.q);
+	struct ec_vec3 r = {0, 0, 0}, t = {0, 0, 0};
+	for (uint32_t i = 0; i < out->nk; i++) {
+		const struct sync_sample *k = &h[j - m + i];
+		double w = c[0] + c[1] * sk[i] + c[2] * sk[i] * sk[i];
+		out->w[i] = w;
+		struct ec_vec3 rk = ec_quat_to_rotvec(pos_w(ec_quat_mul(k->H.q, qjc)));
+		r = ec_v3_add(r, ec_v3_scale(rk, w));
+		t = ec_v3_add(t, ec_v3_scale(k->H.t, w));
+	}
+	out->P.q = ec_quat_normalize(ec_quat_mul(ec_quat_from_rotvec(r), h[j].H.q));
+	out->P.t = t;
+}
+
+/* sum of w_a w_b over the samples both smoothed samples weigh */
+static double weight_dot(const struct smooth_sample *a, const struct smooth_sample *b)
+{
+	double d = 0;
+	for (uint32_t i = 0; i < a->nk; i++) {
+		uint32_t k = a->k0 + i;
+		if (k >= b->k0 && k < b->k0 + b->nk)
+			d += a->w[i] * b->w[k - b->k0];
+	}
+	return d;
+}
+
+int timeoffset_smooth_segment(const struct sync_sample *hand, uint32_t n, int64_t max_gap_ns, int64_t t_ns,
+			      struct timeoffset_smooth_seg *seg)
+{
+	struct ec_pose raw;
+	uint32_t a;
+	int rc = timeoffset_interpolate(hand, n, max_gap_ns, t_ns, &raw, NULL, &a);
+	if (rc != EC_OK)
+		return rc;
+	struct smooth_sample sa, sb;
+	smooth_sample(hand, n, max_gap_ns, a, &sa);
+	seg->a = a;
+	seg->ta = hand[a].t_ns;
+	seg->Pa = sa.P;
+	seg->saa = weight_dot(&sa, &sa);
+	seg->has_b = a + 1 < n && step_ok(hand, a, max_gap_ns);
+	if (!seg->has_b) {   /* an exact hit of a sample with no segment after it */
+		seg->tb = seg->ta;
+		seg->Pb = sa.P;
+		seg->sbb = seg->sab = seg->saa;
+		return EC_OK;
+	}
+	smooth_sample(hand, n, max_gap_ns, a + 1, &sb);
+	seg->tb = hand[a + 1].t_ns;
+	seg->Pb = sb.P;
+	seg->sbb = weight_dot(&sb, &sb);
+	seg->sab = weight_dot(&sa, &sb);
+	return EC_OK;
+}
+
+int timeoffset_smooth_covers(const struct timeoffset_smooth_seg *seg, int64_t t_ns)
+{
+	return seg->a != UINT32_MAX && (seg->has_b ? t_ns >= seg->ta && t_ns < seg->tb : t_ns == seg->ta);
+}
+
+void timeoffset_smooth_eval(const struct timeoffset_smooth_seg *seg, int64_t t_ns, struct ec_pose *P, double vel[6],
+			    double *kappa, double *dkappa_dt)
+{
+	if (!seg->has_b) {
+		*P = seg->Pa;
+		memset(vel, 0, 6 * sizeof(double));
+		*kappa = seg->saa;
+		*dkappa_dt = 0;
+		return;
+	}
+	double dt = (double)(seg->tb - seg->ta);
+	double u = (double)(t_ns - seg->ta) / dt;
+	P->q = ec_quat_slerp(seg->Pa.q, seg->Pb.q, u);
+	P->t = ec_v3_add(ec_v3_scale(seg->Pa.t, 1 - u), ec_v3_scale(seg->Pb.t, u));
+	double inv = 1e9 / dt;
+	struct ec_vec3 w = ec_quat_to_rotvec(pos_w(ec_quat_mul(seg->Pb.q, ec_quat_conj(seg->Pa.q))));
+	vel[0] = w.x * inv, vel[1] = w.y * inv, vel[2] = w.z * inv;
+	vel[3] = (seg->Pb.t.x - seg->Pa.t.x) * inv, vel[4] = (seg->Pb.t.y - seg->Pa.t.y) * inv;
+	vel[5] = (seg->Pb.t.z - seg->Pa.t.z) * inv;
+	*kappa = (1 - u) * (1 - u) * seg->saa + u * u * seg->sbb + 2 * u * (1 - u) * seg->sab;
+	/* d kappa / du, per ns of t */
+	*dkappa_dt = (-2 * (1 - u) * seg->saa + 2 * u * seg->sbb + 2 * (1 - 2 * u) * seg->sab) / dt;
+}
+
+int timeoffset_interpolate_smooth(const struct sync_sample *hand, uint32_t n, int64_t max_gap_ns, int64_t t_ns,
+				  struct ec_pose *P, double vel[6], double *kappa, double *dkappa_dt)
+{
+	struct timeoffset_smooth_seg seg;
+	int rc = timeoffset_smooth_segment(hand, n, max_gap_ns, t_ns, &seg);
+	if (rc == EC_OK)
+		timeoffset_smooth_eval(&seg, t_ns, P, vel, kappa, dkappa_dt);
+	return rc;
+}
+
 /* ---- coarse: angular speeds ------------------------------------------------------ */
 
 /* The eye interval starting at k: the first valid sample at least base_ns later, within
@@ -411,6 +560,9 @@ int timeoffset_refine(const struct sync_sample *hand, uint32_t n_hand, const str
 	oc.vel = w->vel;
 	oc.kappa = w->kappa;
 	oc.dkappa = w->dkappa;
+	oc.seg = w->seg;
+	for (uint32_t i = 0; i < pairs->n; i++)
+		w->seg[i][0].a = w->seg[i][1].a = UINT32_MAX;
 	hand_noise(hand, n_hand, w->scratch, &oc.hr, &oc.ht);
 	oc.tau0_ns = oc.tau_ns = (double)offset0_ns;
 	oc.range_ns = (double)range;
