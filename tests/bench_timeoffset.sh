@@ -72,15 +72,18 @@ echo
 d=$top/tests/data/ethz-prime-sense-1
 H=$d/2017-04-09-18-13-10_vicon_prime_sense.csv
 E=$d/2017-04-09-18-13-10_W_camera_rgb_image_raw.csv
-eth() { "$bin" calibrate --hand "$H" --eye "$E" --format ethz --eye-inverse --json "$@"; }
+# the recording's G spread (~12 mm: a hand-held RGB camera about a metre from the target)
+# is beyond the acceptance gate's limits (exit 3): the limits are lifted, the figures judged here
+lift="--accept-g-spread 1000 --accept-trans 1000 --accept-rot 90"
+eth() { "$bin" calibrate --hand "$H" --eye "$E" --format ethz --eye-inverse --json $lift "$@"; }
 eth --estimate-offset --select temporal >"$tmp/eo.json"
 eth --estimate-offset >"$tmp/ev.json"
 for o in $(seq -100 100); do
 	eth --offset-ms $o --select temporal | jq -r --argjson o $o '"\($o) \(.quality.G_spread_trans_rms_mm) \(.quality.G_spread_rot_rms_deg)"'
 done >"$tmp/grid"
 echo "endocal calibrate --hand ... --eye ... --format ethz --eye-inverse, selection temporal (the grid of"
-echo "201 calibrations with the default VQ selection would take ~8 min on 1024 frames); 1024 of the"
-echo "1533 camera poses, evenly strided (EC_MAX_FRAMES)."
+echo "201 calibrations with the default VQ selection take minutes); all 1533 camera poses"
+echo "(1532 paired); the acceptance limits lifted (the recording's ~12 mm G spread is beyond them)."
 echo
 jq -r '"Estimated offset: \(.time_offset_ms*1000|round/1000) ms, sd \(.time_offset_sd_ms*1000|round/1000) ms (coarse \(.time_offset.coarse_ms) ms, contrast \(.time_offset.coarse_contrast*10|round/10)); G spread \(.quality.G_spread_trans_rms_mm*1000|round/1000) mm, \(.quality.G_spread_rot_rms_deg*10000|round/10000) deg; coarse + joint \((.time_offset.coarse_cpu_ms+.time_offset.joint_cpu_ms)*10|round/10) ms."' "$tmp/eo.json"
 jq -r '"With the default VQ selection: \(.time_offset_ms*1000|round/1000) ms, sd \(.time_offset_sd_ms*1000|round/1000) ms; G spread \(.quality.G_spread_trans_rms_mm*1000|round/1000) mm, \(.quality.G_spread_rot_rms_deg*10000|round/10000) deg."' "$tmp/ev.json"
@@ -90,8 +93,23 @@ sort -g -k2 "$tmp/grid" | head -1 | awk '{ printf "Grid minimum of the translati
 sort -g -k3 "$tmp/grid" | head -1 | awk '{ printf "Grid minimum of the rotation spread: %.4f deg at %d ms (%.3f mm there).\n", $3, $1, $2 }'
 est_t=$(jq .quality.G_spread_trans_rms_mm "$tmp/eo.json")
 est_r=$(jq .quality.G_spread_rot_rms_deg "$tmp/eo.json")
-awk -v t="$est_t" -v r="$est_r" '{ bt += ($2 < t); br += ($3 < r) } END {
-	printf "Grid offsets with a lower spread than the estimate: %d of %d (translation), %d of %d (rotation).\n", bt, NR, br, NR }' "$tmp/grid"
+awk -v t="$est_t" -v r="$est_r" '{ bt += ($2 < t); br += ($3 < r); bb += ($2 < t && $3 < r) } END {
+	printf "Grid offsets with a lower spread than the estimate: %d of %d (translation), %d of %d (rotation), %d of %d on both (target 0).\n", bt, NR, br, NR, bb, NR }' "$tmp/grid"
+echo
+echo "The two spreads prefer different offsets, so no offset can be at or below both grid"
+echo "minima: the target is that no fixed offset beats the estimate on both. The estimate minimizes"
+echo "the joint refinement's own objective (the residuals weighted by the noise model fitted to"
+echo "them), which weighs both (test_timeoffset: its profile over fixed offsets has its minimum"
+echo "within 0.5 ms of the estimate)."
+echo
+# the recording's halves (by camera poses): the two clocks drift
+n_e=$(wc -l <"$E")
+head -n $((n_e / 2)) "$E" >"$tmp/e1.csv"
+tail -n +$((n_e / 2 + 1)) "$E" >"$tmp/e2.csv"
+for half in 1 2; do
+	"$bin" calibrate --hand "$H" --eye "$tmp/e$half.csv" --format ethz --eye-inverse --json $lift --estimate-offset --select temporal |
+		jq -r --arg h $half '"Half \($h) of the camera poses: \(.time_offset_ms*1000|round/1000) ms, sd \(.time_offset_sd_ms*1000|round/1000) ms."'
+done
 echo
 echo "| offset ms | G spread mm | G spread deg |"
 echo "|---|---|---|"

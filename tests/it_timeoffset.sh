@@ -2,9 +2,10 @@
 # it_timeoffset.sh BUILD — `endocal calibrate --hand H --eye E` as a user runs it: two
 # synthetic unsynchronized streams (30 Hz camera, 60 Hz tracker, 33 ms offset) with the
 # offset estimated to within 1 ms and reported in text and --json; the whole ethz
-# prime_sense_1 recording (tests/data): the offset found, and the G spread with it lower
-# than with offset 0; bad input named by file, line and field; a tracker gap refused
-# with its place; too smooth a motion refused.
+# prime_sense_1 recording (tests/data): the offset found, the G spread with it lower
+# than with offset 0, and no fixed offset near it lower on both spreads; bad input named
+# by file, line and field; a tracker gap refused with its place; too smooth a motion
+# refused.
 set -eu
 build=${1:?usage: it_timeoffset.sh BUILD}
 bin=$build/bin/endocal
@@ -52,6 +53,14 @@ jq -e '.time_offset_ms < -10 and .time_offset_ms > -30 and .time_offset_sd_ms < 
 jq -e --slurpfile z "$tmp/e0.json" '.quality.G_spread_trans_rms_mm < $z[0].quality.G_spread_trans_rms_mm and
 	.quality.G_spread_rot_rms_deg < $z[0].quality.G_spread_rot_rms_deg' "$tmp/eo.json" >/dev/null ||
 	fail "ethz: G spread not lower with the offset: $(jq -c .quality "$tmp/eo.json") vs $(jq -c .quality "$tmp/e0.json")"
+# the translation and the rotation spread prefer different fixed offsets (-22 and -16 ms,
+# docs/calibration.md): no fixed offset may beat the estimate on both
+for o in -26 -23 -21 -19 -17 -15 -12; do
+	eth --offset-ms $o >"$tmp/eg.json" || fail "ethz --offset-ms $o"
+	jq -e --slurpfile e "$tmp/eo.json" '.quality.G_spread_trans_rms_mm < $e[0].quality.G_spread_trans_rms_mm and
+		.quality.G_spread_rot_rms_deg < $e[0].quality.G_spread_rot_rms_deg' "$tmp/eg.json" >/dev/null &&
+		fail "ethz: offset $o ms beats the estimate on both spreads: $(jq -c .quality "$tmp/eg.json") vs $(jq -c .quality "$tmp/eo.json")"
+done
 
 # bad input: file, line, field
 printf 't,x,y,z,qw,qx,qy,qz\n0,1,2,3,1,0,0,0\n0.1,1,2,abc,1,0,0,0\n' >"$tmp/bad.csv"

@@ -18,6 +18,7 @@
 #include "endocal/ec.h"
 #include "endocal/metrics.h"
 #include "endocal/synth.h"
+#include "endocal/session_io.h"
 #include "endocal/timeoffset.h"
 
 #define MS 1000000LL
@@ -225,6 +226,102 @@ static void test_joint_spread(void **state)
 	assert_true(worst < 1.6);
 }
 
+/* ethz prime_sense_1 (tests/data): the joint estimate is the minimum of its own
+ * objective. Started 8 ms either side of it, the refinement comes back to within half a
+ * millisecond (about 1.5 sd: the trimmed rounds settle on inlier sets that differ by a
+ * few of the 1532 frames, 1388-1393 from starts -35..-5 ms, whose minima lie -19.28 ..
+ * -19.66 ms); and the objective's profile over fixed offsets (X and G refined at each,
+ * the estimate's noise model and inliers) has its minimum within half a millisecond of
+ * it. (The G spread's
+ * own minima over fixed offsets lie elsewhere, at -22 ms for the translation and -16
+ * ms for the rotation: that is another objective, docs/calibration.md.) */
+static struct sync_sample eth_h[8000], eth_e[2000];
+static struct session_stamped_pose eth_p[8000];
+static uint32_t eth_line[8000];
+static uint32_t eth_load(const char *name, int invert, struct sync_sample *out)
+{
+	char path[600];
+	const char *top = getenv("ENDOCAL_TOP");
+	snprintf(path, sizeof path, "%s/tests/data/ethz-prime-sense-1/2017-04-09-18-13-10_%s.csv", top ? top : ".", name);
+	size_t n = 0;
+	struct session_error err;
+	assert_int_equal(session_stream_read(path, SESSION_STREAM_ETHZ, eth_p, eth_line, 8000, &n, &err), EC_OK);
+	uint32_t m = 0;
+	for (size_t k = 0; k < n; k++) {
+		int64_t t = llround(eth_p[k].t_s * 1e9);
+		if (m && t <= out[m - 1].t_ns)
+			continue;   /* a repeated stamp (the Vicon's, printed to 10 ms) */
+		out[m].t_ns = t;
+		out[m].valid = 1;
+		out[m].H = invert ? ec_pose_inverse(eth_p[k].T) : eth_p[k].T;
+		m++;
+	}
+	return m;
+}
+
+static void test_ethz_own_minimum(void **state)
+{
+	(void)state;
+	uint32_t nh = eth_load("vicon_prime_sense", 0, eth_h), ne = eth_load("W_camera_rgb_image_raw", 1, eth_e);
+	struct calib_options co;
+	calib_options_default(&co);
+	co.select = CALIB_SELECT_TEMPORAL;
+	struct calib_report rep;
+	struct timeoffset_calib tc;
+	int rc = timeoffset_calibrate(eth_h, nh, eth_e, ne, NULL, 1, 0, &co, &cw, &tw, &pairs, &rep, &tc);
+	assert_int_equal(rc, EC_OK);
+	double est = tc.joint.offset_ns;
+	for (int side = -1; side <= 1; side += 2) {
+		int64_t start = llround(est) + side * 8 * MS;
+		uint32_t un;
+		struct timeoffset_result r;
+		assert_int_equal(timeoffset_pair(eth_h, nh, eth_e, ne, start, 50 * MS, &pairs, &un), EC_OK);
+		assert_int_equal(timeoffset_refine(eth_h, nh, &pairs, NULL, 0, rep.X, start, NULL, &co.he, &tw, &r), EC_OK);
+		print_message("ethz: estimate %.3f ms; from %+.1f ms: %.3f ms\n", est / 1e6, (double)start / 1e6,
+			      r.offset_ns / 1e6);
+		assert_true(fabs(r.offset_ns - est) < 0.5 * MS);
+	}
+	/* the profile: the estimate's noise model and inliers, from a refinement there */
+	assert_int_equal(timeoffset_pair(eth_h, nh, eth_e, ne, llround(est), 50 * MS, &pairs, &(uint32_t){0}), EC_OK);
+	memcpy(&tw.s, &pairs, sizeof tw.s);
+	struct he_offset oc = {eth_h, nh, 50 * MS, &tw.s, tw.vel, tw.kappa, tw.dkappa, tw.seg, 0, 0, est, 1e9, est};
+	for (uint32_t i = 0; i < pairs.n; i++)
+		tw.seg[i][0].a = tw.seg[i][1].a = UINT32_MAX;
+	timeoffset_hand_noise(eth_h, nh, tw.scratch, &oc.hr, &oc.ht);
+	static uint8_t used[EC_MAX_FRAMES];
+	for (uint32_t i = 0; i < pairs.n; i++) {   /* frames interpolable over the profile's range */
+		struct ec_pose P;
+		int64_t t = pairs.pair[i].t_ns - llround(est);
+		used[i] = timeoffset_interpolate(eth_h, nh, 50 * MS, t - 10 * MS, &P, NULL, NULL) == EC_OK &&
+			  timeoffset_interpolate(eth_h, nh, 50 * MS, t + 10 * MS, &P, NULL, NULL) == EC_OK;
+	}
+	static struct frefine_out fo;
+	assert_int_equal(he_refine_frames(NULL, used, tc.joint.X, &co.he, &oc, &fo), EC_OK);
+	static struct fset fs;
+	fs.s = oc.s, fs.oc = &oc, fs.nf = 0;
+	for (uint32_t i = 0; i < pairs.n; i++)
+		if (used[i])
+			fs.inl[fs.nf] = fo.inlier[i], fs.idx[fs.nf++] = (uint16_t)i;
+	double best = INFINITY, best_tau = 0, c[17];
+	for (int k = 0; k <= 16; k++) {   /* est - 4 .. est + 4 ms, 0.5 ms apart */
+		double tau = est + (k - 8) * 0.5 * MS;
+		assert_true(oc_set_tau(&fs, tau));
+		struct ec_pose X = fo.X, G = fo.G;
+		frame_lm(&fs, &X, &G, &fo.nz, 100, FIX_TAU);
+		struct fpoint x = fpoint_make(X, G);
+		c[k] = frame_robust_cost(&fs, &x, &fo.nz, co.he.trim_k * co.he.trim_k);
+		if (c[k] < best)
+			best = c[k], best_tau = tau;
+	}
+	int kb = (int)llround((best_tau - est) / (0.5 * MS)) + 8;
+	assert_true(kb > 0 && kb < 16);   /* a minimum inside the profile */
+	double den = c[kb - 1] - 2 * c[kb] + c[kb + 1];
+	double at = best_tau + 0.25 * MS * (c[kb - 1] - c[kb + 1]) / den;
+	print_message("ethz: the objective's profile over fixed offsets: minimum at %.3f ms (estimate %.3f)\n", at / 1e6,
+		      est / 1e6);
+	assert_true(fabs(at - est) < 0.5 * MS);
+}
+
 /* The offset column of the frame refinement (timeoffset.h) against central differences
  * of the residual, at an offset between tracker samples (the interpolation is smooth
  * within a segment), and the kappa gradient term against the difference of d2 with the
@@ -328,7 +425,7 @@ int main(void)
 		cmocka_unit_test(test_interpolate), cmocka_unit_test(test_coarse), cmocka_unit_test(test_too_smooth),
 		cmocka_unit_test(test_joint),       cmocka_unit_test(test_offset_jacobian_matches_finite_differences),
 		cmocka_unit_test(test_errors),      cmocka_unit_test(test_smooth),
-		cmocka_unit_test(test_joint_spread),
+		cmocka_unit_test(test_joint_spread),  cmocka_unit_test(test_ethz_own_minimum),
 	};
 	return cmocka_run_group_tests(tests, NULL, NULL);
 }

@@ -156,6 +156,11 @@ struct he_offset {
 	double tau_ns;            /* the offset s holds the hand poses for */
 };
 
+/* The hand stream's own noise variances per component, rotation (rad^2) and translation
+ * (mm^2), from the second differences of consecutive samples (timeoffset.c); scratch
+ * holds 3 TIMEOFFSET_NOISE_SAMPLES doubles. */
+void timeoffset_hand_noise(const struct sync_sample *h, uint32_t n, double *scratch, double *vr, double *vt);
+
 /* The refinement of X and G over the frames with used[i] = 1 (by frame index, s->n
  * entries), from X0 (handeye_frames.c); with oc (else NULL) the offset too, over oc->s
  * (s is then ignored). Returns EC_OK, EC_ENUMERIC, EC_ESTATE, and EC_ENOTFOUND (offset

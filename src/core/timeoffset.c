@@ -475,7 +475,7 @@ int timeoffset_pair(const struct sync_sample *hand, uint32_t n_hand, const struc
  * consecutive samples (var(n1 - 2 n2 + n3) = 6 sigma^2), over at most
  * TIMEOFFSET_NOISE_SAMPLES evenly strided triples. Motion adds to it a little
  * (acceleration times the period squared): an upper bound. */
-static void hand_noise(const struct sync_sample *h, uint32_t n, double *scratch, double *vr, double *vt)
+void timeoffset_hand_noise(const struct sync_sample *h, uint32_t n, double *scratch, double *vr, double *vt)
 {
 	*vr = *vt = 0;
 	if (n < 3)
@@ -563,7 +563,7 @@ int timeoffset_refine(const struct sync_sample *hand, uint32_t n_hand, const str
 	oc.seg = w->seg;
 	for (uint32_t i = 0; i < pairs->n; i++)
 		w->seg[i][0].a = w->seg[i][1].a = UINT32_MAX;
-	hand_noise(hand, n_hand, w->scratch, &oc.hr, &oc.ht);
+	timeoffset_hand_noise(hand, n_hand, w->scratch, &oc.hr, &oc.ht);
 	oc.tau0_ns = oc.tau_ns = (double)offset0_ns;
 	oc.range_ns = (double)range;
 	struct frefine_out fo;
