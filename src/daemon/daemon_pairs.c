@@ -103,8 +103,12 @@ static void synth_follow_tracker(struct daemon *d, const struct ndi_frame *f)
 {
 	if (d->cfg.camera_source != CONFIG_CAMERA_SYNTHETIC || d->cfg.synth_epoch_ns != 0)
 		return;
-	/* polaris-sim plays its session from TSTART: session time 0 is this session's
-	 * first frame, frame_index periods before this one */
+	/* polaris-sim plays its session from the first frame the driver sees: session time
+	 * 0 is this session's first frame, frame_index periods before this one. Taken at
+	 * every frame, not only the first: the driver's frame-number map tightens as
+	 * requests accumulate (its first estimate is early by up to a period), and the
+	 * camera's epoch must follow the stamps the tracker frames get (taken once, the
+	 * camera ran 3-8 ms early: it_daemon_timeoffset's joint offset -4.2 ms) */
 	int64_t epoch = f->t_frame_ns - (int64_t)f->frame_index * d->drv.cfg.frame_period_ns;
 	atomic_store(&d->synth_epoch_ns, epoch);
 }
@@ -116,9 +120,9 @@ void daemon_handle_tracker_frame(struct daemon *d, const struct ndi_frame *f, in
 		/* a new TSTART: a new frame-number map, so older frames are not comparable */
 		d->tracker_session = f->session;
 		sync_reset(&d->sync);
-		synth_follow_tracker(d, f);
 		daemon_log(d, "endocald: tracker: session %u started (frame %u)", f->session, f->frame);
 	}
+	synth_follow_tracker(d, f);
 	struct bus_tracker_frame *m = &d->tf;
 	m->utime = bus_utime_now();
 	m->t_mono_ns = f->t_frame_ns;

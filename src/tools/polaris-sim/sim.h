@@ -104,6 +104,7 @@ struct sim_device {
 	int64_t t_tstart_ns;       /* latest TSTART */
 	int have_tracked;
 	int motion_restart;        /* the next TSTART restarts the motion at 0 (a new TCP client) */
+	int motion_origin_pending; /* motion time 0 is the tick of the next tracking reply */
 	int next_tool;
 	int last_tracking;         /* the last command answered was TX/BX with data */
 	uint32_t last_reply_frame;

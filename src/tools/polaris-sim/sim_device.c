@@ -8,11 +8,15 @@
  * the tools' poses at the current 60 Hz frame.
  *
  * Frame clock: tick = floor((now - t_boot) * rate); frame = frame_base + tick (32-bit,
- * wraps). Motion time counts frame ticks since the first TSTART and continues across
- * resets (breaks, power cycles: the tools go on moving), so tool poses are those of the
- * trajectory at k / rate for tick k: exact rows. A new TCP client (motion_restart)
- * starts the motion again at its first TSTART, as a new emulator process would: each
- * connection replays the session from its start.
+ * wraps). Motion time counts frame ticks from the first tracking reply (TX/BX) after the
+ * first TSTART, the first frame the host sees, and continues across resets (breaks,
+ * power cycles: the tools go on moving), so tool poses are those of the trajectory at
+ * k / rate for tick k: exact rows. A new TCP client (motion_restart) starts the motion
+ * again at its first tracking reply, as a new emulator process would: each connection
+ * replays the session from its start. (Counted from TSTART's own tick instead, the
+ * motion ran ahead of a camera that starts its session at the first frame the driver
+ * sees by the ticks between TSTART and the first reply: one frame after a TCP
+ * reconnect, and a joint time-offset estimate of -14.7 ms there.)
  */
 #include <math.h>
 #include <stdio.h>
@@ -170,6 +174,11 @@ static int collect(struct sim_device *d, int64_t now_ns, struct sample *s, uint1
 	int miss = f->missing_for > 0 && tt >= f->missing_at && tt < f->missing_at + f->missing_for;
 	int oov = f->oov_for > 0 && tt >= f->oov_at && tt < f->oov_at + f->oov_for;
 	int n = 0, any_missing_fault = 0;
+	if (d->motion_origin_pending) {
+		d->motion_origin_pending = 0;
+		motion_origin = tick_of(d, now_ns);
+		motion_carry = 0;
+	}
 	*mt = motion_ticks(d, now_ns);
 	double tau = (double)*mt / d->rate_hz;
 	*sys = ir ? NDI_SYS_TOO_MUCH_IR : 0;
@@ -449,8 +458,10 @@ size_t sim_device_command(struct sim_device *d, const char *line, size_t len, in
 			d->st.first_tracking_frame = sim_device_frame(d, now_ns);
 		}
 		if (first || d->motion_restart) {
-			/* motion time 0 at the first TSTART, and again after a new TCP client */
+			/* motion time 0 at the first tracking reply after the first TSTART, and
+			 * again after a new TCP client (until then, from this tick) */
 			d->motion_restart = 0;
+			d->motion_origin_pending = 1;
 			motion_origin = tick_of(d, now_ns);
 			motion_carry = 0;
 		}
