@@ -7,7 +7,8 @@
 #   dm_netns "$0" "$@"     re-executes the calling script inside the namespace (once)
 #   dm_setup BUILD         sets BIN, WORK (removed on exit), kills what it started on exit
 #   dm_session FRAMES SEED synth session $WORK/session.csv and truth $WORK/truth.json
-#   dm_sim_start [ARGS]    polaris-sim playing the session (pty link $WORK/tty)
+#   dm_sim_start [ARGS]    polaris-sim playing the session (pty link $WORK/tty); with
+#                          DM_SIM_TRAJECTORY=CSV that trajectory instead (polaris-sim --trajectory)
 #   dm_sim_stop / dm_sim_kill
 #   dm_daemon_start [--set K=V]...  endocald (log $WORK/endocald.log); with DM_CONFIG=FILE it
 #                          reads that file (else --no-config)
@@ -75,7 +76,9 @@ dm_session() {
 
 dm_sim_start() {
 	rm -f "$WORK/tty" "$WORK/sim.pid"
-	"$BIN/polaris-sim" --session "$WORK/session.csv" --link "$WORK/tty" --pidfile "$WORK/sim.pid" --quiet "$@" \
+	local motion=(--session "$WORK/session.csv")
+	[ -n "${DM_SIM_TRAJECTORY:-}" ] && motion=(--trajectory "$DM_SIM_TRAJECTORY")
+	"$BIN/polaris-sim" "${motion[@]}" --link "$WORK/tty" --pidfile "$WORK/sim.pid" --quiet "$@" \
 		>>"$WORK/sim.log" 2>&1 &
 	SIM_PID=$!
 	local i

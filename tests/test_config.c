@@ -255,6 +255,16 @@ static void test_check_and_fault_keys(void **state)
 	assert_non_null(strstr(err.msg, "'camera.synthetic_grid_move_mm'"));
 	assert_int_equal(config_set_arg(&c, "camera.source=synthetic", &err), EC_OK);
 	assert_int_equal(config_check(&c, &err), EC_OK);
+	/* a recorded eye stream is the synthetic camera's too */
+	assert_int_equal(config_set_arg(&c, "camera.synthetic_eye_stream=/e.csv", &err), EC_OK);
+	assert_string_equal(c.synth_eye_stream, "/e.csv");
+	assert_int_equal(config_check(&c, &err), EC_OK);
+	assert_int_equal(config_set_arg(&c, "camera.source=v4l2", &err), EC_OK);
+	assert_int_equal(config_set_arg(&c, "camera.device=/dev/video0", &err), EC_OK);
+	assert_int_equal(config_check(&c, &err), EC_EPARSE);
+	assert_non_null(strstr(err.msg, "'camera.synthetic_eye_stream'"));
+	assert_int_equal(config_set_arg(&c, "camera.source=synthetic", &err), EC_OK);
+	assert_int_equal(config_set_arg(&c, "camera.synthetic_eye_stream=", &err), EC_OK);
 	assert_int_equal(config_set_arg(&c, "check.recheck_max_s=0.5", &err), EC_OK);
 	assert_int_equal(config_check(&c, &err), EC_EPARSE);
 	assert_non_null(strstr(err.msg, "'check.recheck_max_s'"));

@@ -78,6 +78,9 @@ struct config {
 	double synth_head_turn[2];               /* camera.synthetic_head_turn_deg = D@T: the synthetic camera's
 						    head turns by D degrees about the optical axis T s after the
 						    daemon started (X changes); D = 0: never */
+	char synth_eye_stream[CONFIG_PATH_MAX];  /* camera.synthetic_eye_stream: a recorded eye stream (stamped CSV
+						    t,x,y,z,qw,qx,qy,qz: T_camera_from_grid, mm, t in s of session
+						    time) the synthetic camera renders instead of its session; "" none */
 	double synth_grid_move[2];               /* camera.synthetic_grid_move_mm = D@T: the grid slides D mm along
 						    its x axis T s after start (G changes); D = 0: never */
 	/* live check of the calibration in force (live) */

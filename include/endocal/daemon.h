@@ -162,6 +162,8 @@ struct daemon {
 	double synth_period_s;
 	_Atomic int64_t synth_epoch_ns;
 	_Atomic int synth_stalled;             /* synth.stall_s fault done (once per run) */
+	struct sync_sample *eye_rec;           /* camera.synthetic_eye_stream (start-up allocation), or NULL */
+	uint32_t n_eye_rec;
 	/* pairing and collection */
 	struct sync sync;
 	int collecting;

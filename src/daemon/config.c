@@ -101,6 +101,10 @@ static const struct key keys[] = {
 	{"synth.stall_s", K_DBL, F(synth_stall_s), 0, 3600, NULL, 0, "fault injection: for this long"},
 	{"camera.synthetic_head_turn_deg", K_FAULT, F(synth_head_turn), -180, 180, NULL, 0,
 	 "fault injection: D@T, the synthetic camera's head turns D deg about the optical axis T s after start"},
+	{"camera.synthetic_eye_stream", K_STR, F(synth_eye_stream), 0, 0, NULL, 0,
+	 "a recorded eye stream (stamped CSV t,x,y,z,qw,qx,qy,qz of T_camera_from_grid in mm, t in s of session "
+	 "time, as endocal calibrate --eye reads) the synthetic camera renders instead of its session; the grid is "
+	 "out of view before, after and across gaps over 50 ms"},
 	{"camera.synthetic_grid_move_mm", K_FAULT, F(synth_grid_move), -1000, 1000, NULL, 0,
 	 "fault injection: D@T, the synthetic grid slides D mm along its x axis T s after start"},
 	{"check.max_overlay_mm", K_DBL, F(check_max_overlay_mm), 0.01, 1000, NULL, 1,
@@ -614,6 +618,12 @@ int config_check(const struct config *c, struct config_error *err)
 	if (c->camera_source != CONFIG_CAMERA_SYNTHETIC && !c->intrinsics[0]) {
 		set_err(err, "configuration: key 'camera.intrinsics': empty (only the synthetic camera has built-in "
 			     "intrinsics)");
+		return EC_EPARSE;
+	}
+	if (c->camera_source != CONFIG_CAMERA_SYNTHETIC && c->synth_eye_stream[0]) {
+		set_err(err, "configuration: key 'camera.synthetic_eye_stream': the synthetic camera's, but camera.source "
+			     "is %s",
+			config_camera_source_name(c->camera_source));
 		return EC_EPARSE;
 	}
 	if (c->camera_source != CONFIG_CAMERA_SYNTHETIC && (c->synth_head_turn[0] != 0 || c->synth_grid_move[0] != 0)) {

@@ -20,6 +20,7 @@
 #include "daemon_internal.h"
 
 #include "endocal/notify.h"
+#include "endocal/session_io.h"
 #include "endocal/version.h"
 
 #include <errno.h>
@@ -187,6 +188,46 @@ static void raise_priority(struct daemon *d)
 
 static int init(struct daemon *d, const struct config *cfg, char *err, size_t err_len);
 
+/* camera.synthetic_eye_stream into d->eye_rec (start-up: allocates). */
+#define EYE_STREAM_MAX 1000000
+static int load_eye_stream(struct daemon *d, const char *path, char *err, size_t err_len)
+{
+	struct session_stamped_pose *p = malloc(EYE_STREAM_MAX * sizeof *p);
+	uint32_t *line = malloc(EYE_STREAM_MAX * sizeof *line);
+	size_t n = 0;
+	struct session_error se;
+	int rc = p && line ? session_stream_read(path, SESSION_STREAM_ENDOCAL, p, line, EYE_STREAM_MAX, &n, &se) : EC_ESYS;
+	if (rc == EC_OK && n == 0)
+		rc = EC_EPARSE, snprintf(se.file, sizeof se.file, "%s", path), snprintf(se.msg, sizeof se.msg, "no poses"),
+		se.line = 0, se.field[0] = 0;
+	if (rc == EC_OK && !(d->eye_rec = malloc(n * sizeof *d->eye_rec)))
+		rc = EC_ESYS;
+	if (rc != EC_OK) {
+		char msg[640];
+		if (rc == EC_ESYS)
+			set_text(err, err_len, "camera.synthetic_eye_stream: %s: out of memory", path);
+		else
+			set_text(err, err_len, "camera.synthetic_eye_stream: %s", session_error_format(&se, msg, sizeof msg));
+		free(p), free(line);
+		return rc;
+	}
+	uint32_t m = 0;
+	for (size_t k = 0; k < n; k++) {
+		int64_t t = llround(p[k].t_s * 1e9);
+		if (m && t <= d->eye_rec[m - 1].t_ns)
+			continue;   /* a repeated stamp: the first pose kept */
+		d->eye_rec[m].t_ns = t;
+		d->eye_rec[m].valid = 1;
+		d->eye_rec[m].H = p[k].T;
+		m++;
+	}
+	d->n_eye_rec = m;
+	free(p), free(line);
+	daemon_log(d, "endocald: synthetic camera: renders the recorded eye stream %s (%u poses, %.3f .. %.3f s)", path,
+		   m, (double)d->eye_rec[0].t_ns * 1e-9, (double)d->eye_rec[m - 1].t_ns * 1e-9);
+	return EC_OK;
+}
+
 int daemon_init(struct daemon *d, const struct config *cfg, const struct daemon_options *opt, char *err,
 		size_t err_len)
 {
@@ -303,6 +344,11 @@ static int init(struct daemon *d, const struct config *cfg, char *err, size_t er
 		}
 		d->synth_period_s = (double)cfg->synth_session_frames / cfg->synth_session_rate_hz;
 		atomic_store(&d->synth_epoch_ns, cfg->synth_epoch_ns ? cfg->synth_epoch_ns : d->t_start_ns);
+		if (cfg->synth_eye_stream[0]) {
+			rc = load_eye_stream(d, cfg->synth_eye_stream, err, err_len);
+			if (rc != EC_OK)
+				return rc;
+		}
 	}
 
 	/* tracker */
@@ -477,5 +523,7 @@ void daemon_fini(struct daemon *d)
 	if (d->signal_fd >= 0)
 		close(d->signal_fd);
 	d->timer_fd = d->signal_fd = -1;
+	free(d->eye_rec);
+	d->eye_rec = NULL;
 	daemon_log_stop(d);
 }

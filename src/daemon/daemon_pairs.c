@@ -195,6 +195,7 @@ static void synth_faults(const struct daemon *d, int64_t t_mono_ns, struct ec_po
 	}
 }
 
+#define EYE_STREAM_MAX_GAP_NS 50000000LL
 static int synth_pose_at(void *user, int64_t t_mono_ns, struct ec_pose *E)
 {
 	struct daemon *d = user;
@@ -207,6 +208,15 @@ static int synth_pose_at(void *user, int64_t t_mono_ns, struct ec_pose *E)
 		struct timespec ts = {(time_t)d->cfg.synth_stall_s,
 				      (long)((d->cfg.synth_stall_s - floor(d->cfg.synth_stall_s)) * 1e9)};
 		nanosleep(&ts, NULL);
+	}
+	if (d->n_eye_rec) {
+		/* a recorded eye stream: interpolated at session time; the grid out of view
+		 * (behind the camera) outside it and across its gaps */
+		if (timeoffset_interpolate(d->eye_rec, d->n_eye_rec, EYE_STREAM_MAX_GAP_NS, t_mono_ns - epoch, E, NULL,
+					   NULL) != EC_OK)
+			*E = (struct ec_pose){{1, 0, 0, 0}, {0, 0, -1000}};
+		synth_faults(d, t_mono_ns, E);
+		return 0;
 	}
 	if (t < 0)
 		t = 0;
