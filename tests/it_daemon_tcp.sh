@@ -34,15 +34,12 @@ calibrate_once() { # label
 	"$BIN/endocal" collect start --json | jq -e '.status == 0' >/dev/null || fail "$1: collect start"
 	dm_wait '.pairs_collected >= 100' 90 || fail "$1: fewer than 100 pairs collected in 90 s"
 	"$BIN/endocal" collect stop --json >"$WORK/stop.json" || fail "$1: collect stop"
-	# --estimate-offset: after the TCP reconnect the synthetic camera runs about one frame
-	# off polaris-sim's motion (the emulator starts its motion at TSTART's tick, the camera
-	# at the first frame the driver sees: -14.8 ms measured, against -2.7 ms on the pty),
-	# which cost 0.75 deg with the offset taken as 0; estimated, both are within 0.1 deg
-	"$BIN/endocal" request calibrate --estimate-offset --json >"$WORK/result-$1.json" ||
-		fail "$1: calibrate: $(cat "$WORK/result-$1.json")"
+	# the offset taken as configured (0): the synthetic camera follows polaris-sim's motion
+	# after the TCP reconnect too (its motion starts at the first frame the driver sees;
+	# it started at TSTART's tick before, one frame off here: 0.75 deg)
+	"$BIN/endocal" request calibrate --json >"$WORK/result-$1.json" || fail "$1: calibrate: $(cat "$WORK/result-$1.json")"
 	read -r ROT TRANS < <(dm_x_error "$WORK/result-$1.json" "$WORK/truth.json")
 	PAIRS=$(jq -r .pairs "$WORK/stop.json")
-	echo "$1: time offset estimated $(jq -r '.latency_ns / 1e6' "$WORK/result-$1.json") ms"
 }
 
 echo "== through the pty (reference)"
