@@ -69,8 +69,8 @@
  * itself (robust second differences of consecutive samples, rotation and translation,
  * per component).
  *
- * Pure: no I/O, no allocation (the caller owns struct timeoffset_work, about 130 KiB at
- * EC_MAX_FRAMES 1024), no global state.
+ * Pure: no I/O, no allocation (the caller owns struct timeoffset_work, 2.1 MiB at
+ * EC_MAX_FRAMES 4096, 1.3 MiB of it the smoothed segments), no global state.
  */
 #ifndef ENDOCAL_TIMEOFFSET_H
 #define ENDOCAL_TIMEOFFSET_H
