@@ -5,7 +5,10 @@
  * with its figures, the clear failure on a constant angular speed, the joint
  * refinement's offset column and covariance term against finite differences, the joint
  * refinement of (X, G, offset) to within 1 ms on the issue's offsets with X as accurate
- * as with the true offset given, and the argument errors.
+ * as with the true offset given, the smoothed hand stream it fits through (exact on a
+ * quadratic motion, its variance factor), its errors against its predicted sd over
+ * twelve seeds, the ethz recording's estimate as the minimum of its own objective, and
+ * the argument errors.
  */
 #include "ec_test.h"
 
