@@ -48,7 +48,9 @@ echo
 echo "Largest |error|: $(sort -g "$tmp/errs" | tail -1 | xargs printf '%.3f') ms over $(wc -l <"$tmp/errs") sessions;"
 echo "time of the offline joint estimate (coarse + joint): median $(sort -g "$tmp/times" | awk '{a[NR]=$1} END {printf "%.1f", a[int((NR+1)/2)]}') ms,"
 echo "largest $(sort -g "$tmp/times" | tail -1 | xargs printf '%.1f') ms (target: under 50 ms)."
-awk '{ a += $1; b += $2; c += $3; d += $4 } END { printf "Mean X error: %.4f deg, %.3f mm with the offset estimated; %.4f deg, %.3f mm with the truth given.\n", a / NR, b / NR, c / NR, d / NR }' "$tmp/xerr"
+awk '{ a += $1; b += $2; c += $3; d += $4; w += ($1 > 1.5 * $3 && $1 > $3 + 0.01) } END {
+	printf "Mean X error: %.4f deg, %.3f mm with the offset estimated; %.4f deg, %.3f mm with the truth given.\n", a / NR, b / NR, c / NR, d / NR
+	printf "Sessions whose X rotation error with the offset estimated is over 1.5 times (and 0.01 deg above) the truth-given one: %d of %d.\n", w, NR }' "$tmp/xerr"
 echo
 echo "## Too smooth: a constant angular speed"
 echo
@@ -89,8 +91,12 @@ jq -r '"Estimated offset: \(.time_offset_ms*1000|round/1000) ms, sd \(.time_offs
 jq -r '"With the default VQ selection: \(.time_offset_ms*1000|round/1000) ms, sd \(.time_offset_sd_ms*1000|round/1000) ms; G spread \(.quality.G_spread_trans_rms_mm*1000|round/1000) mm, \(.quality.G_spread_rot_rms_deg*10000|round/10000) deg."' "$tmp/ev.json"
 echo
 awk '$1 == 0 { printf "Offset 0: G spread %.3f mm, %.4f deg.\n", $2, $3 }' "$tmp/grid"
-sort -g -k2 "$tmp/grid" | head -1 | awk '{ printf "Grid minimum of the translation spread: %.3f mm at %d ms (%.4f deg there).\n", $2, $1, $3 }'
-sort -g -k3 "$tmp/grid" | head -1 | awk '{ printf "Grid minimum of the rotation spread: %.4f deg at %d ms (%.3f mm there).\n", $3, $1, $2 }'
+# the minima by awk, not sort | head -1: under pipefail a sort killed by head's early
+# exit (SIGPIPE) stopped the script now and then
+awk 'NR == 1 || $2 < t { t = $2; o = $1; r = $3 } END {
+	printf "Grid minimum of the translation spread: %.3f mm at %d ms (%.4f deg there).\n", t, o, r }' "$tmp/grid"
+awk 'NR == 1 || $3 < r { r = $3; o = $1; t = $2 } END {
+	printf "Grid minimum of the rotation spread: %.4f deg at %d ms (%.3f mm there).\n", r, o, t }' "$tmp/grid"
 est_t=$(jq .quality.G_spread_trans_rms_mm "$tmp/eo.json")
 est_r=$(jq .quality.G_spread_rot_rms_deg "$tmp/eo.json")
 awk -v t="$est_t" -v r="$est_r" '{ bt += ($2 < t); br += ($3 < r); bb += ($2 < t && $3 < r) } END {

@@ -315,6 +315,7 @@ static double frame_normal(const struct fset *fs, const struct fpoint *x, const 
  * itself, or when the step is below 1e-10 rad and 1e-7 mm. Returns the iterations
  * made. */
 #define FRAME_LM_RTOL 1e-10
+#define FRAME_LM_RTOL_OFFSET 1e-8
 
 /* A step below 1e-9 rad, 1e-6 mm and 1e-6 ms in every component. */
 static int step_negligible(const double d[13])
@@ -329,6 +330,7 @@ static uint32_t frame_lm(const struct fset *fs, struct ec_pose *X, struct ec_pos
 {
 	double H[169], g[13], Hn[169], gn[13];
 	const int np = fs_np(fs);
+	const double rtol = np == 13 ? FRAME_LM_RTOL_OFFSET : FRAME_LM_RTOL;
 	struct fpoint x = fpoint_make(*X, *G);
 	double F = frame_normal(fs, &x, nz, H, g, fix);
 	if (F < 0)
@@ -350,7 +352,7 @@ static uint32_t frame_lm(const struct fset *fs, struct ec_pose *X, struct ec_pos
 						hd += H[np * a + c] * d[c];
 					pred -= d[a] * (g[a] + 0.5 * hd);
 				}
-				if (!(pred > FRAME_LM_RTOL * F) || (np == 13 && lambda > 1 && step_negligible(d))) {
+				if (!(pred > rtol * F) || (np == 13 && lambda > 1 && step_negligible(d))) {
 					/* offset mode: at a kink of the cost (every frame on a tracker
 					 * sample: locked clocks) the model keeps predicting a decrease
 					 * the steps never get; once lambda has shrunk them to nothing,
@@ -377,7 +379,7 @@ static uint32_t frame_lm(const struct fset *fs, struct ec_pose *X, struct ec_pos
 					*G = Gn;
 					memcpy(H, Hn, sizeof H);
 					memcpy(g, gn, sizeof g);
-					improved = F - Fn <= FRAME_LM_RTOL * F ? 2 : 1;
+					improved = F - Fn <= rtol * F ? 2 : 1;
 					F = Fn;
 					lambda = fmax(lambda * 0.1, 1e-12);
 					break;
