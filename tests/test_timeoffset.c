@@ -161,10 +161,12 @@ static void test_joint(void **state)
 	}
 }
 
-/* The smoothed hand of the joint refinement: a local quadratic reproduces a quadratic
- * motion (translation) exactly, its velocity is the derivative within a segment, and the
- * variance factor is the sum of the squared weights: 1/3 on a sample and 0.29 midway
- * inside the stream (7-point quadratic), 1 on the first sample (no neighbours before it). */
+/* The smoothed hand of the joint refinement: local quadratics and the Hermite segments
+ * between them reproduce a quadratic motion (translation) exactly, on samples and
+ * between; the velocity is the derivative; the pose, its velocity and the variance
+ * factor are continuous across a sample (with its derivative); the variance factor is
+ * the sum of the squared weights: 1/3 on a sample inside the stream (7-point
+ * quadratic), 1 on the first sample (no neighbours before it). */
 static void test_smooth(void **state)
 {
 	(void)state;
@@ -186,12 +188,26 @@ static void test_smooth(void **state)
 	assert_double_equal(k, 1.0 / 3.0, 1e-9);
 	t = (h[20].t_ns + h[21].t_ns) / 2;
 	assert_int_equal(timeoffset_interpolate_smooth(h, 40, 50 * MS, t, &P, vel, &k, &dk), EC_OK);
-	assert_double_equal(k, 1.0 / 6.0 + 0.5 * 108.0 / 441.0, 1e-6);
-	assert_double_equal(dk, 0, 1e-12);   /* the variance is symmetric about midway */
+	assert_double_equal(P.t.x, 1 + 20 * (t * 1e-9) - 30 * (t * 1e-9) * (t * 1e-9), 1e-7);   /* exact between too */
+	assert_true(k > 0.25 && k < 1.0 / 3.0);   /* lower midway, less so than the chord's 0.29 */
+	assert_double_equal(dk, 0, 1e-12);        /* the variance is symmetric about midway */
 	assert_double_equal(vel[0], 0.3, 1e-6);   /* rad/s about x */
 	assert_int_equal(timeoffset_interpolate_smooth(h, 40, 50 * MS, t + MS, &P2, v2, &k2, &dk2), EC_OK);
-	assert_double_equal((P2.t.x - P.t.x) / 1e-3, vel[3], 1e-6);
-	assert_double_equal((k2 - k) / 1e6, 0.5 * (dk + dk2), 1e-12);
+	assert_double_equal((P2.t.x - P.t.x) / 1e-3, 0.5 * (vel[3] + v2[3]), 1e-6);   /* exact on a quadratic */
+	{
+		struct ec_pose Pq;
+		double vq[6], kp, km, dq;
+		assert_int_equal(timeoffset_interpolate_smooth(h, 40, 50 * MS, t + MS + 1000, &Pq, vq, &kp, &dq), EC_OK);
+		assert_int_equal(timeoffset_interpolate_smooth(h, 40, 50 * MS, t + MS - 1000, &Pq, vq, &km, &dq), EC_OK);
+		assert_double_equal((kp - km) / 2000, dk2, 1e-3 * fabs(dk2));   /* per ns */
+	}
+	/* continuous with its derivative across a sample: no kink for the cost */
+	assert_int_equal(timeoffset_interpolate_smooth(h, 40, 50 * MS, h[21].t_ns - 1, &P, vel, &k, &dk), EC_OK);
+	assert_int_equal(timeoffset_interpolate_smooth(h, 40, 50 * MS, h[21].t_ns, &P2, v2, &k2, &dk2), EC_OK);
+	for (int c = 0; c < 6; c++)
+		assert_double_equal(vel[c], v2[c], 1e-6 * (1 + fabs(v2[c])));
+	assert_double_equal(dk, dk2, 1e-12);
+	assert_double_equal(k, k2, 1e-9);
 	assert_int_equal(timeoffset_interpolate_smooth(h, 40, 50 * MS, h[0].t_ns, &P, vel, &k, &dk), EC_OK);
 	assert_double_equal(k, 1, 1e-12);
 	/* an invalid sample cuts the window: sample 18 smoothed over 17..19 only (linear, 1/3) */

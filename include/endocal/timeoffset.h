@@ -112,13 +112,18 @@ int timeoffset_interpolate(const struct sync_sample *hand, uint32_t n, int64_t m
  * interpolated. Each of the two samples a, b around t is replaced by a local
  * least-squares polynomial through the samples a - m .. a + m (m up to
  * TIMEOFFSET_SMOOTH_HALF, fewer near an end, a gap or an invalid sample; degree 2, or 1
- * at m = 1, the sample itself at m = 0), evaluated at its own stamp (rotation in the
- * tangent space at the sample), and the two smoothed samples are slerped as
- * timeoffset_interpolate does. vel[6] is the velocity of that segment (as
- * timeoffset_interpolate). *kappa = the variance of the value in units of one sample's
- * noise variance (the samples' noise independent: the sum of the squared weights of the
- * linear combination, 1/3 on a sample and 0.29 midway for m = 3, against 1 and 1/2
- * unsmoothed), *dkappa_dt its derivative along t (per ns). Returns as
+ * at m = 1, the sample itself at m = 0), evaluated with its derivative at its own stamp
+ * (rotation in the tangent space at the sample), and the segment between them is the
+ * cubic Hermite curve through those values and derivatives (the rotation as exp(r(t))
+ * q_a, r in the tangent space at a): continuous with its derivative across samples,
+ * so the cost has no kink where camera stamps cross tracker samples (with a chord
+ * between smoothed samples, camera clocks locked to the tracker's made the estimate
+ * snap to the offsets that put camera stamps on tracker samples). A sample without
+ * neighbours (m = 0) gives the chord (slerp, straight line). vel[6] is the velocity at
+ * t (the angular one in the tracker frame, rad/s; mm/s). *kappa = the variance of the
+ * value in units of one sample's noise variance (the samples' noise independent: the
+ * sum of the squared weights of the linear combination, 1/3 on a sample for m = 3,
+ * against 1 unsmoothed), *dkappa_dt its derivative along t (per ns). Returns as
  * timeoffset_interpolate; all outputs are required. */
 #define TIMEOFFSET_SMOOTH_HALF 3
 int timeoffset_interpolate_smooth(const struct sync_sample *hand, uint32_t n, int64_t max_gap_ns, int64_t t_ns,
@@ -132,9 +137,12 @@ int timeoffset_interpolate_smooth(const struct sync_sample *hand, uint32_t n, in
 struct timeoffset_smooth_seg {
 	uint32_t a;          /* the sample at or before t; UINT32_MAX: none */
 	int has_b;           /* 0: an exact hit of a sample with no segment after it */
+	int hermite;         /* 1: both ends have derivatives (cubic Hermite), 0: the chord */
 	int64_t ta, tb;
-	struct ec_pose Pa, Pb;   /* the smoothed samples a and a + 1 */
-	double saa, sbb, sab;    /* sums of their weights' products */
+	struct ec_pose Pa, Pb;      /* the smoothed samples a and a + 1 */
+	struct ec_vec3 wa, wb, va, vb;   /* their derivatives: rad/ns (tracker frame), mm/ns */
+	double G[4][4];             /* Gram matrix of the weights of (value a, derivative a,
+				       value b, derivative b) over the samples */
 };
 int timeoffset_smooth_segment(const struct sync_sample *hand, uint32_t n, int64_t max_gap_ns, int64_t t_ns,
 			      struct timeoffset_smooth_seg *seg);

@@ -95,13 +95,16 @@ int timeoffset_interpolate(const struct sync_sample *hand, uint32_t n, int64_t m
 /* Hand sample j smoothed by a local least-squares polynomial over the samples j - m ..
  * j + m (m <= TIMEOFFSET_SMOOTH_HALF, as many as are valid and no more than max_gap_ns
  * apart on both sides; degree 2 from m = 2, 1 at m = 1, the sample itself at m = 0),
- * evaluated at t_j: the rotation in the tangent space at sample j (left increments,
- * tracker frame), the translation per axis. The value is a linear combination of the
- * samples with weights w[0 .. nk-1] on samples k0 .. k0 + nk - 1 (their sum is 1). */
+ * evaluated at t_j with its derivative: the rotation in the tangent space at sample j
+ * (left increments, tracker frame), the translation per axis. The value is a linear
+ * combination of the samples with weights a[0 .. nk-1] on samples k0 .. k0 + nk - 1
+ * (their sum is 1), the derivative one with weights d[] (per ns; none at m = 0). */
 struct smooth_sample {
 	struct ec_pose P;
+	struct ec_vec3 w, v;   /* angular velocity (rad/ns, tracker frame) and velocity (mm/ns) */
+	int has_d;
 	uint32_t k0, nk;
-	double w[2 * TIMEOFFSET_SMOOTH_HALF + 1];
+	double a[2 * TIMEOFFSET_SMOOTH_HALF + 1], d[2 * TIMEOFFSET_SMOOTH_HALF + 1];
 };
 
 static int step_ok(const struct sync_sample *h, uint32_t k, int64_t max_gap_ns)
@@ -118,13 +121,17 @@ static void smooth_sample(const struct sync_sample *h, uint32_t n, int64_t max_g
 		m++;
 	out->k0 = j - m;
 	out->nk = 2 * m + 1;
+	out->has_d = m > 0;
 	if (m == 0) {
 		out->P = h[j].H;
-		out->w[0] = 1;
+		out->w = out->v = ec_v3(0, 0, 0);
+		out->a[0] = 1;
+		out->d[0] = 0;
 		return;
 	}
-	/* weights of the fit's value at s = 0: w_k = phi_k . c with (sum phi phi^T) c = e0,
-	 * phi = (1, s, s^2), s in units of the window's mean spacing */
+	/* weights of the fit's value and derivative at s = 0: a_k = phi_k . c0, d_k = phi_k
+	 * . c1 with (sum phi phi^T) c_i = e_i, phi = (1, s, s^2), s in units of the window's
+	 * mean spacing (the derivative then scaled to per ns) */
 	int deg = m >= 2 ? 2 : 1;
 	double scale = (double)(2 * m) / (double)(h[j + m].t_ns - h[j - m].t_ns);
 	double M[9] = {0}, sk[2 * TIMEOFFSET_SMOOTH_HALF + 1];
@@ -135,38 +142,46 @@ static void smooth_sample(const struct sync_sample *h, uint32_t n, int64_t max_g
 			for (int c = 0; c <= deg; c++)
 				M[3 * r + c] += phi[r] * phi[c];
 	}
-	double c[3];
+	double c0[3], c1[3];
 	if (deg == 1) {
 		double det = M[0] * M[4] - M[1] * M[3];
-		c[0] = M[4] / det, c[1] = -M[3] / det, c[2] = 0;
+		c0[0] = M[4] / det, c0[1] = -M[3] / det, c0[2] = 0;
+		c1[0] = -M[1] / det, c1[1] = M[0] / det, c1[2] = 0;
 	} else {
-		/* first column of the inverse: cofactors of row 0 over the determinant */
-		double c0 = M[4] * M[8] - M[5] * M[7], c1 = M[5] * M[6] - M[3] * M[8], c2 = M[3] * M[7] - M[4] * M[6];
-		double det = M[0] * c0 + M[1] * c1 + M[2] * c2;
-		c[0] = c0 / det, c[1] = c1 / det, c[2] = c2 / det;
+		/* columns 0 and 1 of the inverse: cofactors over the determinant */
+		double k00 = M[4] * M[8] - M[5] * M[7], k01 = M[5] * M[6] - M[3] * M[8], k02 = M[3] * M[7] - M[4] * M[6];
+		double det = M[0] * k00 + M[1] * k01 + M[2] * k02;
+		double k10 = M[2] * M[7] - M[1] * M[8], k11 = M[0] * M[8] - M[2] * M[6], k12 = M[1] * M[6] - M[0] * M[7];
+		c0[0] = k00 / det, c0[1] = k01 / det, c0[2] = k02 / det;
+		c1[0] = k10 / det, c1[1] = k11 / det, c1[2] = k12 / det;
 	}
 	struct ec_quat qjc = ec_quat_conj(h[j].H.q);
-	struct ec_vec3 r = {0, 0, 0}, t = {0, 0, 0};
+	struct ec_vec3 r = {0, 0, 0}, t = {0, 0, 0}, w = {0, 0, 0}, v = {0, 0, 0};
 	for (uint32_t i = 0; i < out->nk; i++) {
 		const struct sync_sample *k = &h[j - m + i];
-		double w = c[0] + c[1] * sk[i] + c[2] * sk[i] * sk[i];
-		out->w[i] = w;
+		double s = sk[i];
+		out->a[i] = c0[0] + c0[1] * s + c0[2] * s * s;
+		out->d[i] = (c1[0] + c1[1] * s + c1[2] * s * s) * scale;
 		struct ec_vec3 rk = ec_quat_to_rotvec(pos_w(ec_quat_mul(k->H.q, qjc)));
-		r = ec_v3_add(r, ec_v3_scale(rk, w));
-		t = ec_v3_add(t, ec_v3_scale(k->H.t, w));
+		r = ec_v3_add(r, ec_v3_scale(rk, out->a[i]));
+		t = ec_v3_add(t, ec_v3_scale(k->H.t, out->a[i]));
+		w = ec_v3_add(w, ec_v3_scale(rk, out->d[i]));
+		v = ec_v3_add(v, ec_v3_scale(k->H.t, out->d[i]));
 	}
 	out->P.q = ec_quat_normalize(ec_quat_mul(ec_quat_from_rotvec(r), h[j].H.q));
 	out->P.t = t;
+	out->w = w;
+	out->v = v;
 }
 
-/* sum of w_a w_b over the samples both smoothed samples weigh */
-static double weight_dot(const struct smooth_sample *a, const struct smooth_sample *b)
+/* sum of x_k y_k over the samples both weight vectors cover */
+static double wdot(const struct smooth_sample *sa, const double *x, const struct smooth_sample *sb, const double *y)
 {
 	double d = 0;
-	for (uint32_t i = 0; i < a->nk; i++) {
-		uint32_t k = a->k0 + i;
-		if (k >= b->k0 && k < b->k0 + b->nk)
-			d += a->w[i] * b->w[k - b->k0];
+	for (uint32_t i = 0; i < sa->nk; i++) {
+		uint32_t k = sa->k0 + i;
+		if (k >= sb->k0 && k < sb->k0 + sb->nk)
+			d += x[i] * y[k - sb->k0];
 	}
 	return d;
 }
@@ -183,20 +198,20 @@ int timeoffset_smooth_segment(const struct sync_sample *hand, uint32_t n, int64_
 	smooth_sample(hand, n, max_gap_ns, a, &sa);
 	seg->a = a;
 	seg->ta = hand[a].t_ns;
-	seg->Pa = sa.P;
-	seg->saa = weight_dot(&sa, &sa);
 	seg->has_b = a + 1 < n && step_ok(hand, a, max_gap_ns);
-	if (!seg->has_b) {   /* an exact hit of a sample with no segment after it */
-		seg->tb = seg->ta;
-		seg->Pb = sa.P;
-		seg->sbb = seg->sab = seg->saa;
-		return EC_OK;
-	}
-	smooth_sample(hand, n, max_gap_ns, a + 1, &sb);
-	seg->tb = hand[a + 1].t_ns;
-	seg->Pb = sb.P;
-	seg->sbb = weight_dot(&sb, &sb);
-	seg->sab = weight_dot(&sa, &sb);
+	if (seg->has_b)
+		smooth_sample(hand, n, max_gap_ns, a + 1, &sb);
+	else   /* an exact hit of a sample with no segment after it */
+		sb = sa;
+	seg->tb = seg->has_b ? hand[a + 1].t_ns : seg->ta;
+	seg->Pa = sa.P, seg->Pb = sb.P;
+	seg->wa = sa.w, seg->wb = sb.w, seg->va = sa.v, seg->vb = sb.v;
+	seg->hermite = seg->has_b && sa.has_d && sb.has_d;
+	const struct smooth_sample *ss[4] = {&sa, &sa, &sb, &sb};
+	const double *vv[4] = {sa.a, sa.d, sb.a, sb.d};
+	for (int r = 0; r < 4; r++)
+		for (int c = r; c < 4; c++)
+			seg->G[r][c] = seg->G[c][r] = wdot(ss[r], vv[r], ss[c], vv[c]);
 	return EC_OK;
 }
 
@@ -205,28 +220,67 @@ int timeoffset_smooth_covers(const struct timeoffset_smooth_seg *seg, int64_t t_
 	return seg->a != UINT32_MAX && (seg->has_b ? t_ns >= seg->ta && t_ns < seg->tb : t_ns == seg->ta);
 }
 
+/* c^T G d for the coefficient vectors of the four weight vectors */
+static double quad4(const double G[4][4], const double c[4], const double d[4])
+{
+	double q = 0;
+	for (int r = 0; r < 4; r++)
+		for (int k = 0; k < 4; k++)
+			q += c[r] * G[r][k] * d[k];
+	return q;
+}
+
 void timeoffset_smooth_eval(const struct timeoffset_smooth_seg *seg, int64_t t_ns, struct ec_pose *P, double vel[6],
 			    double *kappa, double *dkappa_dt)
 {
 	if (!seg->has_b) {
 		*P = seg->Pa;
 		memset(vel, 0, 6 * sizeof(double));
-		*kappa = seg->saa;
+		*kappa = seg->G[0][0];
 		*dkappa_dt = 0;
 		return;
 	}
 	double dt = (double)(seg->tb - seg->ta);
 	double u = (double)(t_ns - seg->ta) / dt;
-	P->q = ec_quat_slerp(seg->Pa.q, seg->Pb.q, u);
-	P->t = ec_v3_add(ec_v3_scale(seg->Pa.t, 1 - u), ec_v3_scale(seg->Pb.t, u));
-	double inv = 1e9 / dt;
-	struct ec_vec3 w = ec_quat_to_rotvec(pos_w(ec_quat_mul(seg->Pb.q, ec_quat_conj(seg->Pa.q))));
+	struct ec_vec3 rb = ec_quat_to_rotvec(pos_w(ec_quat_mul(seg->Pb.q, ec_quat_conj(seg->Pa.q))));
+	double c[4], cd[4];   /* coefficients of (value a, derivative a, value b, derivative b), and d/du */
+	struct ec_vec3 r, rd, p, pd;
+	if (!seg->hermite) {
+		/* a sample without neighbours: the chord (slerp and straight line) */
+		c[0] = 1 - u, c[1] = 0, c[2] = u, c[3] = 0;
+		cd[0] = -1, cd[1] = 0, cd[2] = 1, cd[3] = 0;
+		r = ec_v3_scale(rb, u);
+		rd = rb;
+		p = ec_v3_add(ec_v3_scale(seg->Pa.t, 1 - u), ec_v3_scale(seg->Pb.t, u));
+		pd = ec_v3_sub(seg->Pb.t, seg->Pa.t);
+	} else {
+		/* cubic Hermite through the smoothed samples and their derivatives: C1 across
+		 * samples, so the cost has no kink where camera stamps cross tracker samples */
+		double u2 = u * u, u3 = u2 * u;
+		c[0] = 2 * u3 - 3 * u2 + 1, c[1] = (u3 - 2 * u2 + u) * dt, c[2] = -2 * u3 + 3 * u2, c[3] = (u3 - u2) * dt;
+		cd[0] = 6 * u2 - 6 * u, cd[1] = (3 * u2 - 4 * u + 1) * dt, cd[2] = -6 * u2 + 6 * u, cd[3] = (3 * u2 - 2 * u) * dt;
+		r = ec_v3_add(ec_v3_add(ec_v3_scale(seg->wa, c[1]), ec_v3_scale(rb, c[2])), ec_v3_scale(seg->wb, c[3]));
+		rd = ec_v3_add(ec_v3_add(ec_v3_scale(seg->wa, cd[1]), ec_v3_scale(rb, cd[2])), ec_v3_scale(seg->wb, cd[3]));
+		p = ec_v3_add(ec_v3_add(ec_v3_scale(seg->Pa.t, c[0]), ec_v3_scale(seg->va, c[1])),
+			      ec_v3_add(ec_v3_scale(seg->Pb.t, c[2]), ec_v3_scale(seg->vb, c[3])));
+		pd = ec_v3_add(ec_v3_add(ec_v3_scale(seg->Pa.t, cd[0]), ec_v3_scale(seg->va, cd[1])),
+			       ec_v3_add(ec_v3_scale(seg->Pb.t, cd[2]), ec_v3_scale(seg->vb, cd[3])));
+	}
+	P->q = ec_quat_normalize(ec_quat_mul(ec_quat_from_rotvec(r), seg->Pa.q));
+	P->t = p;
+	/* the angular velocity of exp(r(t)) q_a (tracker frame): J_l(r) dr/dt */
+	double th2 = ec_v3_dot(r, r), th = sqrt(th2), k1, k2;
+	if (th < 1e-4)
+		k1 = 0.5 - th2 / 24, k2 = 1.0 / 6.0 - th2 / 120;
+	else
+		k1 = (1 - cos(th)) / th2, k2 = (th - sin(th)) / (th2 * th);
+	struct ec_vec3 rx = ec_v3_cross(r, rd);
+	struct ec_vec3 w = ec_v3_add(ec_v3_add(rd, ec_v3_scale(rx, k1)), ec_v3_scale(ec_v3_cross(r, rx), k2));
+	double inv = 1e9 / dt;   /* per u -> per s */
 	vel[0] = w.x * inv, vel[1] = w.y * inv, vel[2] = w.z * inv;
-	vel[3] = (seg->Pb.t.x - seg->Pa.t.x) * inv, vel[4] = (seg->Pb.t.y - seg->Pa.t.y) * inv;
-	vel[5] = (seg->Pb.t.z - seg->Pa.t.z) * inv;
-	*kappa = (1 - u) * (1 - u) * seg->saa + u * u * seg->sbb + 2 * u * (1 - u) * seg->sab;
-	/* d kappa / du, per ns of t */
-	*dkappa_dt = (-2 * (1 - u) * seg->saa + 2 * u * seg->sbb + 2 * (1 - 2 * u) * seg->sab) / dt;
+	vel[3] = pd.x * inv, vel[4] = pd.y * inv, vel[5] = pd.z * inv;
+	*kappa = quad4(seg->G, c, c);
+	*dkappa_dt = 2 * quad4(seg->G, cd, c) / dt;
 }
 
 int timeoffset_interpolate_smooth(const struct sync_sample *hand, uint32_t n, int64_t max_gap_ns, int64_t t_ns,
