@@ -248,8 +248,8 @@ static void test_joint_spread(void **state)
 /* ethz prime_sense_1 (tests/data): the joint estimate is the minimum of its own
  * objective. Started 8 ms either side of it, the refinement comes back to within half a
  * millisecond (about 1.5 sd: the trimmed rounds settle on inlier sets that differ by a
- * few of the 1532 frames, 1388-1393 from starts -35..-5 ms, whose minima lie -19.28 ..
- * -19.66 ms); and the objective's profile over fixed offsets (X and G refined at each,
+ * few of the 1532 frames, whose minima lie a few tenths of a millisecond apart: -19.61
+ * and -19.38 ms from -27.7 and -11.7); and the objective's profile over fixed offsets (X and G refined at each,
  * the estimate's noise model and inliers) has its minimum within half a millisecond of
  * it. (The G spread's
  * own minima over fixed offsets lie elsewhere, at -22 ms for the translation and -16

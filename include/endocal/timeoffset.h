@@ -53,15 +53,16 @@
  * offset may move at most range_ns from its start; a step for which a frame's hand pose
  * cannot be interpolated is refused as a cost increase would be.
  * The hand stream is smoothed first (timeoffset_interpolate_smooth: a local quadratic
- * over 7 samples at each of the two samples around t, then slerped): interpolating the
+ * over 7 samples at each of the two samples around t, the cubic Hermite curve through
+ * their values and derivatives between them): interpolating the
  * raw samples, the segment's velocity carries sqrt(2) sigma / period of tracker noise
  * (~8 deg/s at 0.1 deg, 60 Hz), which is an error in the variables the offset is
  * fitted through: the estimates' errors were twice their predicted sd (24 synthetic
  * sessions at 8 ms: rms 0.78 ms against a predicted 0.31) and X paid 0.08 deg per ms
- * of it; smoothed, rms 0.51 ms against 0.40 predicted. The final pairs
+ * of it; smoothed, rms 0.52 ms against 0.39 predicted. The final pairs
  * (timeoffset_calibrate) still interpolate the raw stream, as with an offset given.
  * The interpolated value carries kappa = the sum of its weights squared times the
- * hand's noise variance (1/3 on a sample, 0.29 midway; unsmoothed it would be 1 and
+ * hand's noise variance (1/3 on a sample, 0.30 midway; unsmoothed it would be 1 and
  * 1/2). Left out, the cost dips wherever the camera stamps fall where kappa is
  * lowest, a bias of up to a few ms when the clocks are locked (seen unsmoothed: 3.5
  * ms on a 30/60 Hz session). So each frame's covariance is the fitted one plus
@@ -69,8 +70,8 @@
  * itself (robust second differences of consecutive samples, rotation and translation,
  * per component).
  *
- * Pure: no I/O, no allocation (the caller owns struct timeoffset_work, 2.1 MiB at
- * EC_MAX_FRAMES 4096, 1.3 MiB of it the smoothed segments), no global state.
+ * Pure: no I/O, no allocation (the caller owns struct timeoffset_work, 3.7 MiB at
+ * EC_MAX_FRAMES 4096, 2.9 MiB of it the smoothed segments), no global state.
  */
 #ifndef ENDOCAL_TIMEOFFSET_H
 #define ENDOCAL_TIMEOFFSET_H
