@@ -665,6 +665,84 @@ static void test_index_same_as_scan(void **state)
 	assert_int_equal(vq_index_build(&ix, NULL), EC_EARG);
 }
 
+/* vq_index_offer keeps per codevector the first axis of largest |a . c| among those
+ * nearest it, as the exhaustive search over every axis does, while cubes die: random
+ * axes of both signs, bursts of axes around a few points (a trajectory's rows), exact
+ * repeats (ties: the first stays), axes on the cubes' faces and non-unit ones; and
+ * vq_index_offer_axes on the same axes in batches gives the same raises. */
+#define OFFER_N 400000
+static float fa[OFFER_N][4];
+static struct vq_index ix2;
+
+static void test_offer_same_as_scan(void **state)
+{
+	(void)state;
+	static double bd[VQ_MAX_CODEBOOK];
+	static int32_t bi[VQ_MAX_CODEBOOK], oi[VQ_MAX_CODEBOOK], oi2[VQ_MAX_CODEBOOK];
+	static uint32_t at[1000], cell[1000];
+	uint32_t n = 20000;
+	rs = 91;
+	for (uint32_t i = 0; i < n; i++)
+		set_axis(ax[i], urand() - 0.5, urand() - 0.5, urand() - 0.5);
+	struct vq_opts o = opts(500, 5);
+	assert_int_equal(vq_train(&ws, &ax[0][0], sizeof(ax[0]), n, &o, &res), EC_OK);
+	assert_int_equal(vq_index_build(&ix, &ws), EC_OK);
+	assert_int_equal(vq_index_build(&ix2, &ws), EC_OK);
+	for (uint32_t j = 0; j < ws.k; j++) {
+		bd[j] = -1;
+		bi[j] = oi[j] = oi2[j] = -1;
+	}
+	double px = 0, py = 0, pz = 1;
+	for (int32_t q = 0; q < OFFER_N; q++) {
+		double x, y, z;
+		if (q % 11 == 0 && q > 0) {   /* a repeat of the last axis: a tie */
+			memcpy(fa[q], fa[q - 1], sizeof(fa[q]));
+			continue;
+		}
+		do {
+			if (q % 4 == 0) {
+				x = 2 * urand() - 1, y = 2 * urand() - 1, z = 2 * urand() - 1;
+				if (q % 3 == 1)
+					x = -1.0 + (double)(rs % (VQ_INDEX_G + 1)) * (2.0 / VQ_INDEX_G);
+			} else {   /* near a point that wanders: neighbouring axes, as along a row */
+				if (q % 1000 == 1)
+					px = 2 * urand() - 1, py = 2 * urand() - 1, pz = 2 * urand() - 1;
+				x = px + 0.05 * (urand() - 0.5), y = py + 0.05 * (urand() - 0.5),
+				z = pz + 0.05 * (urand() - 0.5);
+			}
+		} while (!(sqrt(x * x + y * y + z * z) > 1e-3));
+		double nn = sqrt(x * x + y * y + z * z) / (q % 97 == 5 ? 1.3 : 1.0);   /* not unit: the scan */
+		fa[q][0] = (float)(x / nn), fa[q][1] = (float)(y / nn), fa[q][2] = (float)(z / nn);
+	}
+	uint32_t hint = UINT32_MAX, hint2 = UINT32_MAX, bad = 0, raised = 0;
+	for (int32_t q = 0; q < OFFER_N; q++) {
+		double x = fa[q][0], y = fa[q][1], z = fa[q][2], d;
+		uint32_t b = brute_nearest(&ws, x, y, z, &d);
+		int up = d > bd[b];
+		if (up) {
+			bd[b] = d;
+			bi[b] = q;
+		}
+		uint32_t c = vq_index_offer(&ix, x, y, z, &hint);
+		bad += up ? c != b : c != VQ_INDEX_NONE;
+		if (c != VQ_INDEX_NONE) {
+			oi[c] = q;
+			raised++;
+		}
+	}
+	for (uint32_t q = 0; q < OFFER_N; q += 1000) {
+		uint32_t nr = vq_index_offer_axes(&ix2, fa[q], sizeof(fa[0]), 1000, &hint2, at, cell);
+		for (uint32_t r = 0; r < nr; r++)
+			oi2[cell[r]] = (int32_t)(q + at[r]);
+	}
+	for (uint32_t j = 0; j < ws.k; j++)
+		bad += oi[j] != bi[j] || ix.best[j] != bd[j] || oi2[j] != bi[j] || ix2.best[j] != bd[j];
+	print_message("offer: %u raises, %u cubes built, %u dead (batches: %u dead)\n", raised, ix.n_built,
+		      ix.n_dead, ix2.n_dead);
+	assert_int_equal(bad, 0);
+	assert_true(ix.n_dead > 100);   /* the shortcut was taken */
+}
+
 int main(void)
 {
 	if (vq_workspace_init(&ws, wsb.storage, sizeof wsb.storage) != EC_OK)
@@ -684,6 +762,7 @@ int main(void)
 		cmocka_unit_test(test_errors),
 		cmocka_unit_test(test_cancel),
 		cmocka_unit_test(test_index_same_as_scan),
+		cmocka_unit_test(test_offer_same_as_scan),
 	};
 	return cmocka_run_group_tests(tests, NULL, NULL);
 }

@@ -38,7 +38,7 @@
  *             repetitions), the spread of G_i = H_i X E_i, and the error against a
  *             known X when one is given (metrics.h)
  *
- * Memory: every buffer is in the caller's struct calib_work (25.0 MiB for any session up
+ * Memory: every buffer is in the caller's struct calib_work (25.7 MiB for any session up
  * to EC_MAX_FRAMES frames, CALIB_WORK_BYTES checked by a static assert: keep it in
  * static storage); the CGA and TSAI paths allocate nothing. The OPENCV_* methods
  * allocate inside OpenCV: they are peers for comparison, not the product path.
@@ -160,9 +160,9 @@ struct calib_work {
 	struct ec_motion row[EC_MAX_FRAMES];   /* one row (i, i+1 .. N-1) of candidates */
 	struct ec_motion sample[CALIB_MAX_VQ_SAMPLE];   /* VQ training sample (640 KiB) */
 	struct select_ws sel;          /* LBG on the sample / exhaustive rating (5.6 MiB) */
-	struct vq_index index;         /* nearest codevector on the sphere (8.1 MiB) */
-	double best_dot[VQ_MAX_CODEBOOK];
+	struct vq_index index;         /* nearest codevector on the sphere (8.5 MiB) */
 	struct ec_motion best[VQ_MAX_CODEBOOK];   /* per cell the candidate nearest it */
+	uint32_t raise_at[EC_MAX_FRAMES], raise_cell[EC_MAX_FRAMES];   /* vq_index_offer_axes */
 	uint32_t sel_index[SELECT_MAX_MOTIONS];
 	uint32_t trained;
 	/* the stored motions: the selected ones, or the candidates of sessions of at most
@@ -175,7 +175,7 @@ struct calib_work {
 	struct calib_report report;   /* built here, copied to the caller's on success */
 };
 
-#define CALIB_WORK_BYTES (26u << 20)   /* 26 MiB (25.2 today) */
+#define CALIB_WORK_BYTES (26u << 20)   /* 26 MiB (25.7 today) */
 _Static_assert(sizeof(struct calib_work) <= CALIB_WORK_BYTES, "calib_work grew: say so in calib.h");
 
 /*

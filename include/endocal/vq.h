@@ -314,6 +314,13 @@ struct vq_index {
 	double hs2[VQ_MAX_CODEBOOK];         /* per codevector: (half the line distance to the
 	                                        nearest other one)^2, rounded down */
 	uint32_t n_built, n_full;            /* fine cubes built; of those, scanning all points */
+	double best[VQ_MAX_CODEBOOK];        /* vq_index_offer: per codevector the largest |a . c|
+	                                        of the axes offered to it, -1 for none yet */
+	uint8_t dead[VQ_INDEX_CELLS / 8];    /* vq_index_offer: bit q set once no axis in fine
+	                                        cube q can raise the best of its nearest codevector */
+	uint8_t first_only[VQ_INDEX_CELLS / 8];   /* bit q: only the first point of cube q's
+	                                        list may still be raised (a dot product tells) */
+	uint32_t n_dead;                     /* cubes found dead */
 };
 
 /* Prepares the index of the codebook that the last successful vq_train on ws produced
@@ -337,5 +344,31 @@ uint32_t vq_index_nearest(struct vq_index *ix, double x, double y, double z, dou
  * calibration passes the previous motion's codevector: motions (i, j), (i, j + 1) of
  * a recorded trajectory mostly share a cell. */
 uint32_t vq_index_nearest_hint(struct vq_index *ix, double x, double y, double z, uint32_t hint, double *dot);
+
+/*
+ * Per codevector the axis nearest it among those whose nearest codevector it is, in one
+ * pass over the axes (the calibration's selection): vq_index_build sets best[] to -1;
+ * vq_index_offer(ix, a, hint) looks up c, the nearest codevector of a (as
+ * vq_index_nearest_hint with *hint, which it then sets to c), and when |a . c| > best[c]
+ * (strictly: the first of equal axes stays) records it there and returns c; else it
+ * returns VQ_INDEX_NONE. The result is that of calling vq_index_nearest on every axis.
+ * Why it is cheaper: once an axis of fine cube q raises nothing, the cube is tested: if
+ * for every point P (+-c) in its list no axis of the cube can have p . P > best[c]
+ * (with m the cube's centre and r its widened half diagonal, |p - P| >= |m - P| - r, the
+ * bound the list keeps in lo[], and p . P = (|p|^2 + 1 - |p - P|^2) / 2), no later axis in the cube can raise a best (the
+ * bests only grow), and the cube is marked dead: such axes cost the cube's computation
+ * and one bit. A cube where this holds for every point but the first of its list (the
+ * one nearest its centre: the cubes around a codevector, which never die) is marked so,
+ * and its axes cost one dot product more. On long sessions all but the
+ * cubes around the codevectors die within the first rows of motions.
+ */
+#define VQ_INDEX_NONE UINT32_MAX
+uint32_t vq_index_offer(struct vq_index *ix, double x, double y, double z, uint32_t *hint);
+/* vq_index_offer on the n axes at axes + k stride_bytes (float x, y, z each, k = 0 ..
+ * n - 1) in order; the k of those that raised a best into at[], their codevector into
+ * cell[] (n entries each at most), their number returned. The dead-cube test runs in
+ * float here: about 20 instructions for an axis of a dead cube. */
+uint32_t vq_index_offer_axes(struct vq_index *ix, const float *axes, size_t stride_bytes, uint32_t n,
+			     uint32_t *hint, uint32_t *at, uint32_t *cell);
 
 #endif

@@ -209,17 +209,13 @@ static int store_candidates(struct calib_work *w, uint32_t count[EC_SCAN_N_CLASS
 	return EC_OK;
 }
 
-/* Per cell the candidate nearest its codevector (first in (i, j) order on ties); *hint:
- * the previous motion's cell. */
-static void keep_nearest(struct calib_work *w, const struct ec_motion *m, uint32_t *hint)
+/* Per cell the candidate nearest its codevector (first in (i, j) order on ties), over
+ * the n motions m[] (at most EC_MAX_FRAMES); *hint: the previous motion's cell. */
+static void keep_nearest(struct calib_work *w, const struct ec_motion *m, uint32_t n, uint32_t *hint)
 {
-	double dot;
-	uint32_t c = vq_index_nearest_hint(&w->index, m->axis[0], m->axis[1], m->axis[2], *hint, &dot);
-	*hint = c;
-	if (dot > w->best_dot[c]) {
-		w->best_dot[c] = dot;
-		w->best[c] = *m;
-	}
+	uint32_t nr = vq_index_offer_axes(&w->index, m[0].axis, sizeof(m[0]), n, hint, w->raise_at, w->raise_cell);
+	for (uint32_t r = 0; r < nr; r++)
+		w->best[w->raise_cell[r]] = m[w->raise_at[r]];
 }
 
 /*
@@ -294,12 +290,10 @@ static int select_vq_scan(struct calib_work *w, const struct calib_options *opt,
 	if ((rc = vq_index_build(&w->index, &w->sel.u.vq.ws)) != EC_OK)
 		return rc;
 	uint32_t K = w->sel.vq_result.n_codewords;
-	for (uint32_t c = 0; c < K; c++)
-		w->best_dot[c] = -1;
 	if (stored) {
 		uint32_t hint = UINT32_MAX;
-		for (uint32_t k = 0; k < nall; k++)
-			keep_nearest(w, &w->chosen[k], &hint);
+		for (uint32_t k = 0; k < nall; k += EC_MAX_FRAMES)
+			keep_nearest(w, &w->chosen[k], nall - k < EC_MAX_FRAMES ? nall - k : EC_MAX_FRAMES, &hint);
 	} else {
 		uint32_t nc = 0, hint = UINT32_MAX;
 		for (uint32_t i = 0; i + 1 < N; i++) {
@@ -307,10 +301,10 @@ static int select_vq_scan(struct calib_work *w, const struct calib_options *opt,
 				return EC_ESTATE;
 			uint32_t got = ec_scan_row(sc, i, i + 1, N, 0, w->row, count);
 			nc += got;
-			for (uint32_t k = 0; k < got; k++) {
-				keep_nearest(w, &w->row[k], &hint);
+			if (got)
+				keep_nearest(w, w->row, got, &hint);
+			for (uint32_t k = 0; k < got; k++)
 				w->used[w->row[k].j] = 1;
-			}
 			if (got)
 				w->used[i] = 1;
 		}
@@ -319,7 +313,7 @@ static int select_vq_scan(struct calib_work *w, const struct calib_options *opt,
 	/* the kept ones in (i, j) order, with their angles */
 	uint32_t c = 0;
 	for (uint32_t j = 0; j < K; j++) {
-		if (!(w->best_dot[j] >= 0))
+		if (!(w->index.best[j] >= 0))
 			continue;
 		struct ec_motion m = w->best[j];
 		ec_scan_pair(sc, m.i, m.j, &m);

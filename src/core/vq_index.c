@@ -122,6 +122,11 @@ int vq_index_build(struct vq_index *ix, const struct vq_workspace *ws)
 		double h = 0.25 * ix->hs2[j] * (1 - 1e-9) - 1e-12;
 		ix->hs2[j] = h > 0 ? h : 0;
 	}
+	for (uint32_t j = 0; j < K; j++)
+		ix->best[j] = -1;
+	memset(ix->dead, 0, sizeof(ix->dead));
+	memset(ix->first_only, 0, sizeof(ix->first_only));
+	ix->n_dead = 0;
 	memset(ix->len, 0xff, sizeof(ix->len));
 	memset(ix->clen, 0xff, sizeof(ix->clen));
 	memset(ix->tlen, 0xff, sizeof(ix->tlen));
@@ -186,28 +191,36 @@ static void build_cube(struct vq_index *ix, uint32_t gx, uint32_t gy, uint32_t g
 	ix->len[q] = (uint16_t)got;
 }
 
-uint32_t vq_index_nearest(struct vq_index *ix, double x, double y, double z, double *dot)
+/* The fine cube of unit axis (x, y, z), z >= 0 (vq_index_nearest's arithmetic): its
+ * index, and its coordinates in g[]. */
+static uint32_t fine_cube(double x, double y, double z, int g[3])
 {
-	if (z < 0) {
-		x = -x;
-		y = -y;
-		z = -z;
-	}
+	int gx = (int)((x + 1.0) * (G / 2)), gy = (int)((y + 1.0) * (G / 2)), gz = (int)(z * (G / 2));
+	gx = gx < 0 ? 0 : gx > G - 1 ? G - 1 : gx;
+	gy = gy < 0 ? 0 : gy > G - 1 ? G - 1 : gy;
+	gz = gz > G / 2 - 1 ? G / 2 - 1 : gz;
+	g[0] = gx;
+	g[1] = gy;
+	g[2] = gz;
+	return ((uint32_t)gz * G + (uint32_t)gy) * G + (uint32_t)gx;
+}
+
+/* The point (of the 2K) nearest the axis (x, y, z), z >= 0, |a|^2 = n2: from the list of
+ * fine cube q at g[] (built here on first use) when unit, the axis lying in that cube
+ * or within WIDEN of it; else by the scan of all points. Its dot product into *dot. */
+static uint32_t nearest_point(struct vq_index *ix, double x, double y, double z, double n2, int unit, uint32_t q,
+			      const int g[3], double *dot)
+{
 	uint32_t b = 0, e = 0;
-	double n2 = x * x + y * y + z * z, mp = 0;
-	if (fabs(n2 - 1.0) <= UNIT_TOL) {
-		int gx = (int)((x + 1.0) * (G / 2)), gy = (int)((y + 1.0) * (G / 2)), gz = (int)(z * (G / 2));
-		gx = gx < 0 ? 0 : gx > G - 1 ? G - 1 : gx;
-		gy = gy < 0 ? 0 : gy > G - 1 ? G - 1 : gy;
-		gz = gz > G / 2 - 1 ? G / 2 - 1 : gz;
-		uint32_t q = ((uint32_t)gz * G + (uint32_t)gy) * G + (uint32_t)gx;
+	double mp = 0;
+	if (unit) {
 		if (ix->len[q] == 0xffff)
-			build_cube(ix, (uint32_t)gx, (uint32_t)gy, (uint32_t)gz, q);
+			build_cube(ix, (uint32_t)g[0], (uint32_t)g[1], (uint32_t)g[2], q);
 		b = ix->off[q];
 		e = b + ix->len[q];
 		/* |p - m|, m the cube's centre: lo[] holds |m - c| - r, so |m - c| - |p - m| is
 		 * lo + (r - |p - m|) */
-		double ux = x - (-1.0 + (gx + 0.5) * H), uy = y - (-1.0 + (gy + 0.5) * H), uz = z - (gz + 0.5) * H;
+		double ux = x - (-1.0 + (g[0] + 0.5) * H), uy = y - (-1.0 + (g[1] + 0.5) * H), uz = z - (g[2] + 0.5) * H;
 		double r = 0.5 * H * sqrt(3.0) * (1 + 1e-9) + WIDEN;
 		mp = r - sqrt(ux * ux + uy * uy + uz * uz) * (1 + 1e-9) - 1e-12;
 		mp = mp > 0 ? mp : 0;
@@ -237,23 +250,168 @@ uint32_t vq_index_nearest(struct vq_index *ix, double x, double y, double z, dou
 			}
 		}
 	}
+	*dot = bd;
+	return bp;
+}
+
+uint32_t vq_index_nearest(struct vq_index *ix, double x, double y, double z, double *dot)
+{
+	if (z < 0) {
+		x = -x;
+		y = -y;
+		z = -z;
+	}
+	double n2 = x * x + y * y + z * z, bd;
+	int unit = fabs(n2 - 1.0) <= UNIT_TOL, g[3] = {0, 0, 0};
+	uint32_t q = unit ? fine_cube(x, y, z, g) : 0;
+	uint32_t bp = nearest_point(ix, x, y, z, n2, unit, q, g, &bd);
 	if (dot)
 		*dot = bd;
 	return bp >> 1;
 }
 
+/* Whether the hint answers: |a - c|^2 for the sign of c nearer a (|a|^2 = n2) below
+ * the squared half separation of c, so every other codevector is farther (triangle
+ * inequality), strictly; |a . c| into *dot. */
+static int hint_holds(const struct vq_index *ix, double x, double y, double z, double n2, uint32_t hint, double *dot)
+{
+	if (hint >= ix->k)
+		return 0;
+	double d = fabs(x * ix->px[2 * hint] + y * ix->py[2 * hint] + z * ix->pz[2 * hint]);
+	*dot = d;
+	return (n2 + 1.0 - 2.0 * d) * (1 + 1e-9) + 1e-12 < ix->hs2[hint];
+}
+
 uint32_t vq_index_nearest_hint(struct vq_index *ix, double x, double y, double z, uint32_t hint, double *dot)
 {
-	if (hint < ix->k) {
-		/* |a - c|^2 for the sign of c nearer a, against the half separation of c: then
-		 * every other codevector is farther (triangle inequality), strictly */
-		double d = fabs(x * ix->px[2 * hint] + y * ix->py[2 * hint] + z * ix->pz[2 * hint]);
-		double u2 = x * x + y * y + z * z + 1.0 - 2.0 * d;
-		if (u2 * (1 + 1e-9) + 1e-12 < ix->hs2[hint]) {
-			if (dot)
-				*dot = d;
-			return hint;
-		}
+	double d;
+	if (hint_holds(ix, x, y, z, x * x + y * y + z * z, hint, &d)) {
+		if (dot)
+			*dot = d;
+		return hint;
 	}
 	return vq_index_nearest(ix, x, y, z, dot);
+}
+
+/* How far no axis in built fine cube q can raise the best of a point of its list
+ * (vq_index_offer): for an axis p of the cube (|p|^2 <= 1 + UNIT_TOL, |p - m| <= r) and
+ * a listed point P, |p - P| >= |m - P| - r >= lo (the entry's lower bound), so
+ * p . P = (|p|^2 + |P|^2 - |p - P|^2) / 2 <= (2 + UNIT_TOL - lo^2) / 2, which must not
+ * exceed best (1e-12 covers |P|^2's rounding). Returns 2 when that holds for every
+ * entry (dead), 1 when for every entry but the first (the point nearest the centre,
+ * mostly the codevector whose cell holds the cube: its own test is one dot product per
+ * axis), else 0. A cube without a list (len 0: all points scanned) stays 0. */
+static int cube_state(const struct vq_index *ix, uint32_t q)
+{
+	uint32_t b = ix->off[q], e = b + ix->len[q];
+	if (ix->len[q] == 0xffff || e == b)
+		return 0;
+	for (uint32_t t = e; t-- > b;) {
+		double l = ix->lo[t];
+		if (!(l > 0) || 0.5 * (2.0 + UNIT_TOL - l * l) + 1e-12 > ix->best[ix->entry[t] >> 1])
+			return t == b ? 1 : 0;
+	}
+	return 2;
+}
+
+#define BIT_SET(m, q) ((m)[(q) >> 3] & (1u << ((q) & 7)))
+
+/* vq_index_offer for an axis flipped to z >= 0 with |a|^2 = n2 and, when unit, its
+ * cube q at g[] (alive). */
+static uint32_t offer(struct vq_index *ix, double x, double y, double z, double n2, int unit, uint32_t q,
+		      const int g[3], uint32_t *hint)
+{
+	double dot;
+	uint32_t c;
+	if (hint_holds(ix, x, y, z, n2, *hint, &dot)) {
+		c = *hint;
+		if (unit && ix->len[q] == 0xffff)   /* built for the dead test below */
+			build_cube(ix, (uint32_t)g[0], (uint32_t)g[1], (uint32_t)g[2], q);
+	} else {
+		c = nearest_point(ix, x, y, z, n2, unit, q, g, &dot) >> 1;
+	}
+	*hint = c;
+	if (dot > ix->best[c]) {
+		ix->best[c] = dot;
+		return c;
+	}
+	int st = unit ? cube_state(ix, q) : 0;
+	if (st == 2) {
+		ix->dead[q >> 3] |= (uint8_t)(1u << (q & 7));
+		ix->n_dead++;
+	} else if (st == 1) {
+		ix->first_only[q >> 3] |= (uint8_t)(1u << (q & 7));
+	}
+	return VQ_INDEX_NONE;
+}
+
+uint32_t vq_index_offer(struct vq_index *ix, double x, double y, double z, uint32_t *hint)
+{
+	if (z < 0) {
+		x = -x;
+		y = -y;
+		z = -z;
+	}
+	double n2 = x * x + y * y + z * z;
+	int unit = fabs(n2 - 1.0) <= UNIT_TOL, g[3] = {0, 0, 0};
+	uint32_t q = 0;
+	if (unit) {
+		q = fine_cube(x, y, z, g);
+		if (BIT_SET(ix->dead, q))
+			return VQ_INDEX_NONE;
+		if (BIT_SET(ix->first_only, q)) {
+			uint32_t p = ix->entry[ix->off[q]];
+			if (x * ix->px[p] + y * ix->py[p] + z * ix->pz[p] <= ix->best[p >> 1])
+				return VQ_INDEX_NONE;
+		}
+	}
+	return offer(ix, x, y, z, n2, unit, q, g, hint);
+}
+
+/* |n2 - 1| in float within this implies |a|^2 within UNIT_TOL of 1 (the float sum of
+ * squares of a float axis is off by less than 3e-7 of it) */
+#define UNIT_TOL_F 5e-7f
+
+uint32_t vq_index_offer_axes(struct vq_index *ix, const float *axes, size_t stride_bytes, uint32_t n,
+			     uint32_t *hint, uint32_t *at, uint32_t *cell)
+{
+	size_t stride = stride_bytes / sizeof(float);
+	uint32_t nr = 0;
+	for (uint32_t k = 0; k < n; k++) {
+		const float *a = axes + (size_t)k * stride;
+		float x = a[0], y = a[1], z = a[2];
+		if (z < 0) {
+			x = -x;
+			y = -y;
+			z = -z;
+		}
+		/* the dead test in float: a face rounded the other way puts the axis within
+		 * 1e-7 of the cube, which the radius' widening (WIDEN) covers */
+		float n2 = x * x + y * y + z * z;
+		uint32_t c;
+		if (n2 >= 1.0f - UNIT_TOL_F && n2 <= 1.0f + UNIT_TOL_F) {
+			int g[3] = {(int)((x + 1.0f) * (float)(G / 2)), (int)((y + 1.0f) * (float)(G / 2)),
+				    (int)(z * (float)(G / 2))};
+			g[0] = g[0] > G - 1 ? G - 1 : g[0];
+			g[1] = g[1] > G - 1 ? G - 1 : g[1];
+			g[2] = g[2] > G / 2 - 1 ? G / 2 - 1 : g[2];
+			uint32_t q = ((uint32_t)g[2] * G + (uint32_t)g[1]) * G + (uint32_t)g[0];
+			if (BIT_SET(ix->dead, q))
+				continue;
+			double dx = x, dy = y, dz = z;
+			if (BIT_SET(ix->first_only, q)) {
+				uint32_t p = ix->entry[ix->off[q]];
+				if (dx * ix->px[p] + dy * ix->py[p] + dz * ix->pz[p] <= ix->best[p >> 1])
+					continue;
+			}
+			c = offer(ix, dx, dy, dz, dx * dx + dy * dy + dz * dz, 1, q, g, hint);
+		} else {
+			c = vq_index_offer(ix, x, y, z, hint);
+		}
+		if (c != VQ_INDEX_NONE) {
+			at[nr] = k;
+			cell[nr++] = c;
+		}
+	}
+	return nr;
 }
