@@ -17,6 +17,10 @@
 #include "endocal/ec.h"
 #include "endocal/vq.h"
 
+#if defined(__SSE2__)
+#include <xmmintrin.h>
+#endif
+
 #define G VQ_INDEX_G
 #define GC (VQ_INDEX_G / 4)            /* coarse grid: 4 x 4 x 4 children per cube */
 #define GT (VQ_INDEX_G / 16)           /* top grid */
@@ -301,17 +305,21 @@ uint32_t vq_index_nearest_hint(struct vq_index *ix, double x, double y, double z
  * entry (dead), 1 when for every entry but the first (the point nearest the centre,
  * mostly the codevector whose cell holds the cube: its own test is one dot product per
  * axis), else 0. A cube without a list (len 0: all points scanned) stays 0. */
+static int entry_done(const struct vq_index *ix, uint32_t t)
+{
+	double l = ix->lo[t];
+	return l > 0 && 0.5 * (2.0 + UNIT_TOL - l * l) + 1e-12 <= ix->best[ix->entry[t] >> 1];
+}
+
 static int cube_state(const struct vq_index *ix, uint32_t q)
 {
 	uint32_t b = ix->off[q], e = b + ix->len[q];
 	if (ix->len[q] == 0xffff || e == b)
 		return 0;
-	for (uint32_t t = e; t-- > b;) {
-		double l = ix->lo[t];
-		if (!(l > 0) || 0.5 * (2.0 + UNIT_TOL - l * l) + 1e-12 > ix->best[ix->entry[t] >> 1])
-			return t == b ? 1 : 0;
-	}
-	return 2;
+	for (uint32_t t = b + 1; t < e; t++)
+		if (!entry_done(ix, t))
+			return 0;
+	return entry_done(ix, b) ? 2 : 1;
 }
 
 #define BIT_SET(m, q) ((m)[(q) >> 3] & (1u << ((q) & 7)))
@@ -324,9 +332,7 @@ static uint32_t offer(struct vq_index *ix, double x, double y, double z, double 
 	double dot;
 	uint32_t c;
 	if (hint_holds(ix, x, y, z, n2, *hint, &dot)) {
-		c = *hint;
-		if (unit && ix->len[q] == 0xffff)   /* built for the dead test below */
-			build_cube(ix, (uint32_t)g[0], (uint32_t)g[1], (uint32_t)g[2], q);
+		c = *hint;   /* (a cube not built yet stays alive) */
 	} else {
 		c = nearest_point(ix, x, y, z, n2, unit, q, g, &dot) >> 1;
 	}
@@ -368,50 +374,111 @@ uint32_t vq_index_offer(struct vq_index *ix, double x, double y, double z, uint3
 	return offer(ix, x, y, z, n2, unit, q, g, hint);
 }
 
-/* |n2 - 1| in float within this implies |a|^2 within UNIT_TOL of 1 (the float sum of
- * squares of a float axis is off by less than 3e-7 of it) */
-#define UNIT_TOL_F 5e-7f
-
-uint32_t vq_index_offer_axes(struct vq_index *ix, const float *axes, size_t stride_bytes, uint32_t n,
-			     uint32_t *hint, uint32_t *at, uint32_t *cell)
+/* The axis k of offer_axes with its cube q (valid when fu, the float unit test, held;
+ * then q is not dead): the first-only test, then offer(); a raise appended to at[],
+ * cell[]. */
+static void offer_one(struct vq_index *ix, const float *a, int fu, uint32_t q, uint32_t k, uint32_t *hint,
+		      uint32_t *at, uint32_t *cell, uint32_t *nr)
 {
-	size_t stride = stride_bytes / sizeof(float);
-	uint32_t nr = 0;
-	for (uint32_t k = 0; k < n; k++) {
-		const float *a = axes + (size_t)k * stride;
-		float x = a[0], y = a[1], z = a[2];
+	double x = a[0], y = a[1], z = a[2];
+	uint32_t c;
+	if (fu) {   /* q is not dead */
 		if (z < 0) {
 			x = -x;
 			y = -y;
 			z = -z;
 		}
-		/* the dead test in float: a face rounded the other way puts the axis within
-		 * 1e-7 of the cube, which the radius' widening (WIDEN) covers */
-		float n2 = x * x + y * y + z * z;
-		uint32_t c;
-		if (n2 >= 1.0f - UNIT_TOL_F && n2 <= 1.0f + UNIT_TOL_F) {
-			int g[3] = {(int)((x + 1.0f) * (float)(G / 2)), (int)((y + 1.0f) * (float)(G / 2)),
-				    (int)(z * (float)(G / 2))};
-			g[0] = g[0] > G - 1 ? G - 1 : g[0];
-			g[1] = g[1] > G - 1 ? G - 1 : g[1];
-			g[2] = g[2] > G / 2 - 1 ? G / 2 - 1 : g[2];
-			uint32_t q = ((uint32_t)g[2] * G + (uint32_t)g[1]) * G + (uint32_t)g[0];
-			if (BIT_SET(ix->dead, q))
-				continue;
-			double dx = x, dy = y, dz = z;
-			if (BIT_SET(ix->first_only, q)) {
-				uint32_t p = ix->entry[ix->off[q]];
-				if (dx * ix->px[p] + dy * ix->py[p] + dz * ix->pz[p] <= ix->best[p >> 1])
+		if (BIT_SET(ix->first_only, q)) {
+			uint32_t p = ix->entry[ix->off[q]];
+			if (x * ix->px[p] + y * ix->py[p] + z * ix->pz[p] <= ix->best[p >> 1])
+				return;
+		}
+		int g[3] = {(int)(q % G), (int)(q / G % G), (int)(q / (G * G))};
+		c = offer(ix, x, y, z, x * x + y * y + z * z, 1, q, g, hint);
+	} else {
+		c = vq_index_offer(ix, x, y, z, hint);
+	}
+	if (c != VQ_INDEX_NONE) {
+		at[*nr] = k;
+		cell[(*nr)++] = c;
+	}
+}
+
+typedef float v4f __attribute__((vector_size(16)));
+typedef int32_t v4i __attribute__((vector_size(16)));
+
+static inline v4f vsel(v4i m, v4f a, v4f b)   /* m ? a : b, lane by lane */
+{
+	return (v4f)(((v4i)a & m) | ((v4i)b & ~m));
+}
+
+/* The cubes of four axes (lane l: x[l], y[l], z[l]) in float, with the unit test in
+ * fu[]: a face rounded the other way puts the axis within 1e-7 of the cube, which the
+ * radius' widening (WIDEN) covers, and |n2 - 1| <= UNIT_TOL_F in float implies
+ * |a|^2 within UNIT_TOL of 1 (the float sum of squares is off by less than 3e-7). */
+#define UNIT_TOL_F 5e-7f
+static inline void cubes4(v4f *px, v4f *py, v4f *pz, v4i *q, v4i *fu)
+{
+	v4f x = *px, y = *py, z = *pz;
+	const v4f one = {1, 1, 1, 1}, half_g = {G / 2, G / 2, G / 2, G / 2};
+	const v4f top = {G - 1, G - 1, G - 1, G - 1}, ztop = {G / 2 - 1, G / 2 - 1, G / 2 - 1, G / 2 - 1};
+	const v4i sign = {INT32_MIN, INT32_MIN, INT32_MIN, INT32_MIN};
+	v4i flip = (z < 0) & sign;   /* negated when z < 0, as vq_index_offer */
+	x = (v4f)((v4i)x ^ flip);
+	y = (v4f)((v4i)y ^ flip);
+	z = (v4f)((v4i)z ^ flip);
+	*px = x, *py = y, *pz = z;
+	v4f n2 = x * x + y * y + z * z;
+	*fu = (n2 >= 1.0f - UNIT_TOL_F) & (n2 <= 1.0f + UNIT_TOL_F);
+	v4f fx = (x + one) * half_g, fy = (y + one) * half_g, fz = z * half_g;
+#if defined(__SSE2__)
+	fx = (v4f)_mm_min_ps((__m128)fx, (__m128)top);
+	fy = (v4f)_mm_min_ps((__m128)fy, (__m128)top);
+	fz = (v4f)_mm_min_ps((__m128)fz, (__m128)ztop);
+#else
+	fx = vsel(fx < top, fx, top);
+	fy = vsel(fy < top, fy, top);
+	fz = vsel(fz < ztop, fz, ztop);
+#endif
+	v4i gx = __builtin_convertvector(fx, v4i), gy = __builtin_convertvector(fy, v4i);
+	v4i gz = __builtin_convertvector(fz, v4i);
+	*q = (gz * G + gy) * G + gx;
+}
+
+uint32_t vq_index_offer_axes(struct vq_index *ix, const float *axes, size_t stride_bytes, uint32_t n,
+			     uint32_t *hint, uint32_t *at, uint32_t *cell)
+{
+	size_t st = stride_bytes / sizeof(float);
+	uint32_t nr = 0, k = 0;
+	for (; k + 4 <= n; k += 4) {
+		const float *a0 = axes + (size_t)k * st, *a1 = a0 + st, *a2 = a1 + st, *a3 = a2 + st;
+		v4f x = {a0[0], a1[0], a2[0], a3[0]}, y = {a0[1], a1[1], a2[1], a3[1]};
+		v4f z = {a0[2], a1[2], a2[2], a3[2]};
+		v4i q, fu;
+		cubes4(&x, &y, &z, &q, &fu);
+		const float *al[4] = {a0, a1, a2, a3};
+		for (uint32_t l = 0; l < 4; l++) {
+			uint32_t ql = (uint32_t)q[l];
+			if (fu[l]) {
+				if (BIT_SET(ix->dead, ql))
 					continue;
+				if (BIT_SET(ix->first_only, ql)) {   /* offer_one's test, inline */
+					uint32_t p = ix->entry[ix->off[ql]];
+					if ((double)x[l] * ix->px[p] + (double)y[l] * ix->py[p] + (double)z[l] * ix->pz[p] <=
+					    ix->best[p >> 1])
+						continue;
+				}
 			}
-			c = offer(ix, dx, dy, dz, dx * dx + dy * dy + dz * dz, 1, q, g, hint);
-		} else {
-			c = vq_index_offer(ix, x, y, z, hint);
+			offer_one(ix, al[l], fu[l] != 0, ql, k + l, hint, at, cell, &nr);
 		}
-		if (c != VQ_INDEX_NONE) {
-			at[nr] = k;
-			cell[nr++] = c;
-		}
+	}
+	for (; k < n; k++) {
+		const float *a = axes + (size_t)k * st;
+		v4f x = {a[0], 0, 0, 0}, y = {a[1], 0, 0, 0}, z = {a[2], 0, 0, 0};
+		v4i q, fu;
+		cubes4(&x, &y, &z, &q, &fu);
+		if (!fu[0] || !BIT_SET(ix->dead, (uint32_t)q[0]))
+			offer_one(ix, a, fu[0] != 0, (uint32_t)q[0], k, hint, at, cell, &nr);
 	}
 	return nr;
 }
