@@ -665,6 +665,32 @@ static void test_index_same_as_scan(void **state)
 	assert_int_equal(vq_index_build(&ix, NULL), EC_EARG);
 }
 
+/* A dense codebook (500 codevectors trained on a cap of 0.15 rad, ~0.01 apart: several
+ * in one cube, as around the density peaks of a long session) and axes in that cap: the
+ * list's early exit must not skip a point nearer than the first (cube_list keeps
+ * |m - c| - r negative for points inside the cube's radius). */
+static void test_index_dense_codebook(void **state)
+{
+	(void)state;
+	uint32_t n = 20000, bad = 0;
+	rs = 4242;
+	for (uint32_t i = 0; i < n; i++)
+		set_axis(ax[i], 0.3 * (urand() - 0.5), 0.3 * (urand() - 0.5), 1.0);
+	struct vq_opts o = opts(500, 7);
+	assert_int_equal(vq_train(&ws, &ax[0][0], sizeof(ax[0]), n, &o, &res), EC_OK);
+	assert_int_equal(vq_index_build(&ix, &ws), EC_OK);
+	for (uint32_t q = 0; q < 200000; q++) {
+		double x = 0.3 * (urand() - 0.5), y = 0.3 * (urand() - 0.5), z = 1.0, nn = sqrt(x * x + y * y + z * z);
+		x /= nn, y /= nn, z /= nn;
+		double d1, d2;
+		uint32_t a = vq_index_nearest(&ix, x, y, z, &d1);
+		uint32_t b = brute_nearest(&ws, x, y, z, &d2);
+		bad += a != b || d1 != d2;
+	}
+	print_message("dense: %u cubes built, %u index entries, %u wrong\n", ix.n_built, ix.n_entries, bad);
+	assert_int_equal(bad, 0);
+}
+
 /* vq_index_offer keeps per codevector the first axis of largest |a . c| among those
  * nearest it, as the exhaustive search over every axis does, while cubes die: random
  * axes of both signs, bursts of axes around a few points (a trajectory's rows), exact
@@ -762,6 +788,7 @@ int main(void)
 		cmocka_unit_test(test_errors),
 		cmocka_unit_test(test_cancel),
 		cmocka_unit_test(test_index_same_as_scan),
+		cmocka_unit_test(test_index_dense_codebook),
 		cmocka_unit_test(test_offer_same_as_scan),
 	};
 	return cmocka_run_group_tests(tests, NULL, NULL);

@@ -302,8 +302,10 @@ struct vq_index {
 	uint32_t off[VQ_INDEX_CELLS];        /* cube q lists entry[off[q] .. + len[q] - 1] */
 	uint16_t len[VQ_INDEX_CELLS];        /* 0: scan every point; 0xffff: not built yet */
 	uint16_t entry[VQ_INDEX_ENTRIES];    /* point indices, by distance from the cube centre */
-	float lo[VQ_INDEX_ENTRIES];          /* that distance minus the cube's radius (lower
-	                                        bound of the distance to any point of the cube) */
+	float lo[VQ_INDEX_ENTRIES];          /* that distance minus the cube's radius, rounded
+	                                        down (a lower bound of the distance to any point
+	                                        of the cube when positive; negative for a point
+	                                        within the radius, never clamped to 0) */
 	uint32_t coff[VQ_INDEX_COARSE];
 	uint16_t clen[VQ_INDEX_COARSE];
 	uint16_t centry[VQ_INDEX_ENTRIES];

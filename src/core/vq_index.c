@@ -77,8 +77,10 @@ static uint32_t cube_list(const struct vq_index *ix, const uint16_t *from, uint3
 		/* insertion by distance (lists are short) */
 		float l = 0;
 		if (lo) {
+			/* negative for a point within r of the centre: clamping it to 0 would make
+			 * lo + mp (vq_index_nearest) exceed the distance of an axis to it */
 			double d = sqrt(d2 > 0 ? d2 : 0) - r;
-			l = (float)((d > 0 ? d : 0) * (1 - 1e-6));
+			l = (float)(d * (d > 0 ? 1 - 1e-6 : 1 + 1e-6));
 		}
 		uint32_t k = c++;
 		while (lo && k > 0 && lo[base + k - 1] > l) {
@@ -236,7 +238,7 @@ static uint32_t nearest_point(struct vq_index *ix, double x, double y, double z,
 		 * best, |m - c| - r > |p - best| (squared, widened) */
 		for (uint32_t t = b; t < e; t++) {
 			double l = ix->lo[t] + mp;
-			if (t > b && l * l > (n2 + 1.0 - 2.0 * bd) * (1 + 1e-9) + 1e-12)
+			if (t > b && l > 0 && l * l > (n2 + 1.0 - 2.0 * bd) * (1 + 1e-9) + 1e-12)
 				break;
 			uint32_t p = ix->entry[t];
 			double d = x * ix->px[p] + y * ix->py[p] + z * ix->pz[p];
