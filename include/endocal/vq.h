@@ -203,6 +203,8 @@ struct vq_workspace {
 	struct vq_cellc cc[VQ_MAX_CODEBOOK];
 	double cw[VQ_MAX_CODEBOOK][3];    /* codevectors (unit, double) */
 	double cwx[VQ_MAX_CODEBOOK], cwy[VQ_MAX_CODEBOOK], cwz[VQ_MAX_CODEBOOK];   /* the same, by coordinate */
+	float cwxf[VQ_MAX_CODEBOOK], cwyf[VQ_MAX_CODEBOOK], cwzf[VQ_MAX_CODEBOOK];   /* in float (nb_build) */
+	float bestf[VQ_MAX_CODEBOOK], rho2f[VQ_MAX_CODEBOOK];   /* nb_build's float scratch */
 	double sum[VQ_MAX_CODEBOOK][3];   /* sign-aligned sums of the cells */
 	uint32_t cnt[VQ_MAX_CODEBOOK];
 	double delta[VQ_MAX_CODEBOOK];    /* displacement of each codevector, last step */

@@ -200,6 +200,9 @@ static void nb_pair(struct vq_workspace *ws, uint32_t j, uint32_t k, double d2, 
 	}
 }
 
+#define NB_DOT_F 6e-7f   /* nb_build: bound of a float |c_j . c_k|'s error, with room */
+#define NB_D2_F 2.5e-6f  /* nb_build: 2 NB_DOT_F plus the rounding of 2 - 2 ad in float */
+
 static void nb_build(struct vq_workspace *ws)
 {
 	uint32_t K = ws->k;
@@ -228,35 +231,54 @@ static void nb_build(struct vq_workspace *ws)
 		Y[j] = ws->cw[j][1];
 		Z[j] = ws->cw[j][2];
 	}
+#if defined(__SSE2__)
+	/* the pairs in float, four at a time, as a filter: |c_j . c_k| in float is within
+	 * 3e-7 of the double value (input and operation roundings), so NB_DOT_F above it
+	 * bounds it and the squared distance below it (NB_D2_F also covers the rounding of
+	 * 2 - 2 ad); a pair the filter lets through goes to nb_pair with its double d2, so
+	 * the lists are those of the double test; best[] gets the float maximum plus
+	 * NB_DOT_F (a valid, hardly looser bound of the nearest neighbour) */
+	float *Xf = ws->cwxf, *Yf = ws->cwyf, *Zf = ws->cwzf, *bf = ws->bestf, *r2f = ws->rho2f;
+	for (uint32_t j = 0; j < K; j++) {
+		Xf[j] = (float)X[j];
+		Yf[j] = (float)Y[j];
+		Zf[j] = (float)Z[j];
+		bf[j] = -1.0f;
+		r2f[j] = rho2[j] > 0 ? (float)rho2[j] * (1.0f + 0x1.0p-20f) : -1.0f;
+	}
+#endif
 	for (uint32_t j = 0; j < K; j++) {
 		const double cx = X[j], cy = Y[j], cz = Z[j];
 		double bj = best[j];
 		uint32_t k = j + 1;
 #if defined(__SSE2__)
-		const __m128d vx = _mm_set1_pd(cx), vy = _mm_set1_pd(cy), vz = _mm_set1_pd(cz);
-		const __m128d sign = _mm_set1_pd(-0.0), two = _mm_set1_pd(2.0), c2 = _mm_set1_pd(2.0 - E2);
-		__m128d vb = _mm_set1_pd(-1.0);
-		for (; k + 2 <= K; k += 2) {
-			__m128d dt = _mm_add_pd(_mm_add_pd(_mm_mul_pd(vx, _mm_loadu_pd(X + k)),
-							   _mm_mul_pd(vy, _mm_loadu_pd(Y + k))),
-						_mm_mul_pd(vz, _mm_loadu_pd(Z + k)));
-			__m128d ad = _mm_andnot_pd(sign, dt);
-			vb = _mm_max_pd(vb, ad);
-			_mm_storeu_pd(best + k, _mm_max_pd(_mm_loadu_pd(best + k), ad));
-			__m128d d2 = _mm_sub_pd(c2, _mm_mul_pd(two, ad));
-			__m128d near = _mm_or_pd(_mm_cmplt_pd(d2, _mm_set1_pd(rho2[j])),
-						 _mm_cmplt_pd(d2, _mm_loadu_pd(rho2 + k)));
-			if (_mm_movemask_pd(near)) {
-				double d[2];
-				_mm_storeu_pd(d, d2);
-				nb_pair(ws, j, k, d[0], rho2);
-				nb_pair(ws, j, k + 1, d[1], rho2);
+		const __m128 vx = _mm_set1_ps(Xf[j]), vy = _mm_set1_ps(Yf[j]), vz = _mm_set1_ps(Zf[j]);
+		const __m128 sign = _mm_set1_ps(-0.0f), two = _mm_set1_ps(2.0f), c2 = _mm_set1_ps(2.0f - NB_D2_F);
+		__m128 vb = _mm_set1_ps(-1.0f);
+		for (; k + 4 <= K; k += 4) {
+			__m128 dt = _mm_add_ps(_mm_add_ps(_mm_mul_ps(vx, _mm_loadu_ps(Xf + k)), _mm_mul_ps(vy, _mm_loadu_ps(Yf + k))),
+					       _mm_mul_ps(vz, _mm_loadu_ps(Zf + k)));
+			__m128 ad = _mm_andnot_ps(sign, dt);
+			vb = _mm_max_ps(vb, ad);
+			_mm_storeu_ps(bf + k, _mm_max_ps(_mm_loadu_ps(bf + k), ad));
+			__m128 d2 = _mm_sub_ps(c2, _mm_mul_ps(two, ad));
+			unsigned near = (unsigned)_mm_movemask_ps(
+				_mm_or_ps(_mm_cmplt_ps(d2, _mm_set1_ps(r2f[j])), _mm_cmplt_ps(d2, _mm_loadu_ps(r2f + k))));
+			while (near) {
+				uint32_t kk = k + (uint32_t)__builtin_ctz(near);
+				near &= near - 1;
+				nb_pair(ws, j, kk, 2.0 - 2.0 * fabs(cx * X[kk] + cy * Y[kk] + cz * Z[kk]) - E2, rho2);
 			}
 		}
-		double v2[2];
-		_mm_storeu_pd(v2, vb);
-		bj = v2[0] > bj ? v2[0] : bj;
-		bj = v2[1] > bj ? v2[1] : bj;
+		float v4[4];
+		_mm_storeu_ps(v4, _mm_max_ps(vb, _mm_set1_ps(bf[j])));
+		float m = v4[0] > v4[1] ? v4[0] : v4[1];
+		m = v4[2] > m ? v4[2] : m;
+		m = v4[3] > m ? v4[3] : m;
+		if (m >= 0) {
+			double mb = (double)m + NB_DOT_F;
+			bj = mb > bj ? mb : bj;
+		}
 #endif
 		for (; k < K; k++) {
 			double ad = fabs(cx * X[k] + cy * Y[k] + cz * Z[k]);
