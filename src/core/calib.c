@@ -170,10 +170,11 @@ static void pair_of(uint64_t p, uint32_t n, uint32_t *i, uint32_t *j)
 	*j = (uint32_t)(k + 1 + (p - (uint64_t)k * (2 * n - k - 1) / 2));
 }
 
-/* Every candidate motion, in order (i, j), into out (cap entries, with their angles),
- * counting the classes; EC_ECAPACITY when they do not fit, EC_ESTATE when cancelled. */
+/* Every candidate motion, in order (i, j), into out (cap entries, with their angles when
+ * want_angle), counting the classes; EC_ECAPACITY when they do not fit, EC_ESTATE when
+ * cancelled. */
 static int scan_store(struct calib_work *w, struct ec_motion *out, uint32_t cap, uint32_t *n_out,
-		      uint32_t count[EC_SCAN_N_CLASSES], const atomic_int *cancel)
+		      uint32_t count[EC_SCAN_N_CLASSES], const atomic_int *cancel, int want_angle)
 {
 	const struct ec_scan *sc = &w->scan;
 	uint32_t k = 0;
@@ -182,9 +183,9 @@ static int scan_store(struct calib_work *w, struct ec_motion *out, uint32_t cap,
 			return EC_ESTATE;
 		uint32_t len = sc->n - 1 - i;
 		if (cap - k >= len) {
-			k += ec_scan_row(sc, i, i + 1, sc->n, 1, out + k, count);
+			k += ec_scan_row(sc, i, i + 1, sc->n, want_angle, out + k, count);
 		} else {
-			uint32_t got = ec_scan_row(sc, i, i + 1, sc->n, 1, w->row, count);
+			uint32_t got = ec_scan_row(sc, i, i + 1, sc->n, want_angle, w->row, count);
 			if (got > cap - k)
 				return EC_ECAPACITY;
 			memcpy(out + k, w->row, sizeof(out[0]) * got);
@@ -195,12 +196,12 @@ static int scan_store(struct calib_work *w, struct ec_motion *out, uint32_t cap,
 	return EC_OK;
 }
 
-/* Every candidate stored in w->chosen (scan_store), their count into *nall and *n_cand,
- * their frames flagged in w->used. */
+/* Every candidate stored in w->chosen (scan_store; angles when want_angle), their count
+ * into *nall and *n_cand, their frames flagged in w->used. */
 static int store_candidates(struct calib_work *w, uint32_t count[EC_SCAN_N_CLASSES], const atomic_int *cancel,
-			    uint32_t *nall, uint32_t *n_cand)
+			    uint32_t *nall, uint32_t *n_cand, int want_angle)
 {
-	int rc = scan_store(w, w->chosen, EC_MOTION_BUF, nall, count, cancel);
+	int rc = scan_store(w, w->chosen, EC_MOTION_BUF, nall, count, cancel, want_angle);
 	if (rc != EC_OK)
 		return rc;
 	*n_cand = *nall;
@@ -245,7 +246,7 @@ static int select_vq_scan(struct calib_work *w, const struct calib_options *opt,
 	memset(w->used, 0, N);
 	if (stored) {
 		_Static_assert(16 * (uint64_t)CALIB_MAX_VQ_SAMPLE <= EC_MOTION_BUF, "chosen[] holds 16 S candidates");
-		if ((rc = store_candidates(w, count, cancel, &nall, n_cand)) != EC_OK)
+		if ((rc = store_candidates(w, count, cancel, &nall, n_cand, 0)) != EC_OK)
 			return rc;
 		if (nall == 0)
 			return EC_OK;
@@ -263,7 +264,7 @@ static int select_vq_scan(struct calib_work *w, const struct calib_options *opt,
 				ns++;
 		}
 		if (ns == 0) {   /* hardly any candidate: look at them all */
-			if ((rc = store_candidates(w, count, cancel, &nall, n_cand)) != EC_OK)
+			if ((rc = store_candidates(w, count, cancel, &nall, n_cand, 0)) != EC_OK)
 				return rc;
 			if (nall == 0)
 				return EC_OK;
@@ -282,8 +283,10 @@ static int select_vq_scan(struct calib_work *w, const struct calib_options *opt,
 	w->trained = ns;
 	if (stored && nall == ns) {
 		/* the sample is every candidate: vq_train's selection is the full-data LBG's */
-		for (uint32_t k = 0; k < nv; k++)
+		for (uint32_t k = 0; k < nv; k++) {   /* stored without angles: theirs here */
 			w->chosen[k] = w->sample[w->sel_index[k]];
+			ec_scan_pair(sc, w->chosen[k].i, w->chosen[k].j, &w->chosen[k]);
+		}
 		*n_sel = nv;
 		return EC_OK;
 	}
@@ -409,7 +412,7 @@ int calib_run(const struct ec_session *s, const struct calib_options *opt, struc
 		} else {
 			uint32_t nall;
 			memset(w->used, 0, s->n);
-			rc = store_candidates(w, count, cancel, &nall, &n);
+			rc = store_candidates(w, count, cancel, &nall, &n, 1);
 			if (rc)
 				return rc;
 			n_chosen = n;
