@@ -260,16 +260,28 @@ static uint32_t nearest_point(struct vq_index *ix, double x, double y, double z,
 	return bp;
 }
 
+/* The axis flipped to z >= 0 (a and -a are one axis), |a|^2 into *n2 and, when it is
+ * unit (returned), its fine cube into *q and g[] (else *q = 0). */
+static int axis_cube(double *x, double *y, double *z, double *n2, uint32_t *q, int g[3])
+{
+	if (*z < 0) {
+		*x = -*x;
+		*y = -*y;
+		*z = -*z;
+	}
+	*n2 = *x * *x + *y * *y + *z * *z;
+	int unit = fabs(*n2 - 1.0) <= UNIT_TOL;
+	g[0] = g[1] = g[2] = 0;
+	*q = unit ? fine_cube(*x, *y, *z, g) : 0;
+	return unit;
+}
+
 uint32_t vq_index_nearest(struct vq_index *ix, double x, double y, double z, double *dot)
 {
-	if (z < 0) {
-		x = -x;
-		y = -y;
-		z = -z;
-	}
-	double n2 = x * x + y * y + z * z, bd;
-	int unit = fabs(n2 - 1.0) <= UNIT_TOL, g[3] = {0, 0, 0};
-	uint32_t q = unit ? fine_cube(x, y, z, g) : 0;
+	double n2, bd;
+	int g[3];
+	uint32_t q;
+	int unit = axis_cube(&x, &y, &z, &n2, &q, g);
 	uint32_t bp = nearest_point(ix, x, y, z, n2, unit, q, g, &bd);
 	if (dot)
 		*dot = bd;
@@ -353,26 +365,24 @@ static uint32_t offer(struct vq_index *ix, double x, double y, double z, double 
 	return VQ_INDEX_NONE;
 }
 
+/* Whether live cube q is marked first-only and the axis (z >= 0) cannot raise the best
+ * of that first entry: then it raises nothing. */
+static inline int first_only_skip(const struct vq_index *ix, uint32_t q, double x, double y, double z)
+{
+	if (!BIT_SET(ix->first_only, q))
+		return 0;
+	uint32_t p = ix->entry[ix->off[q]];
+	return x * ix->px[p] + y * ix->py[p] + z * ix->pz[p] <= ix->best[p >> 1];
+}
+
 uint32_t vq_index_offer(struct vq_index *ix, double x, double y, double z, uint32_t *hint)
 {
-	if (z < 0) {
-		x = -x;
-		y = -y;
-		z = -z;
-	}
-	double n2 = x * x + y * y + z * z;
-	int unit = fabs(n2 - 1.0) <= UNIT_TOL, g[3] = {0, 0, 0};
-	uint32_t q = 0;
-	if (unit) {
-		q = fine_cube(x, y, z, g);
-		if (BIT_SET(ix->dead, q))
-			return VQ_INDEX_NONE;
-		if (BIT_SET(ix->first_only, q)) {
-			uint32_t p = ix->entry[ix->off[q]];
-			if (x * ix->px[p] + y * ix->py[p] + z * ix->pz[p] <= ix->best[p >> 1])
-				return VQ_INDEX_NONE;
-		}
-	}
+	double n2;
+	int g[3];
+	uint32_t q;
+	int unit = axis_cube(&x, &y, &z, &n2, &q, g);
+	if (unit && (BIT_SET(ix->dead, q) || first_only_skip(ix, q, x, y, z)))
+		return VQ_INDEX_NONE;
 	return offer(ix, x, y, z, n2, unit, q, g, hint);
 }
 
@@ -390,11 +400,8 @@ static void offer_one(struct vq_index *ix, const float *a, int fu, uint32_t q, u
 			y = -y;
 			z = -z;
 		}
-		if (BIT_SET(ix->first_only, q)) {
-			uint32_t p = ix->entry[ix->off[q]];
-			if (x * ix->px[p] + y * ix->py[p] + z * ix->pz[p] <= ix->best[p >> 1])
-				return;
-		}
+		if (first_only_skip(ix, q, x, y, z))
+			return;
 		int g[3] = {(int)(q % G), (int)(q / G % G), (int)(q / (G * G))};
 		c = offer(ix, x, y, z, x * x + y * y + z * z, 1, q, g, hint);
 	} else {
@@ -464,12 +471,8 @@ uint32_t vq_index_offer_axes(struct vq_index *ix, const float *axes, size_t stri
 			if (fu[l]) {
 				if (BIT_SET(ix->dead, ql))
 					continue;
-				if (BIT_SET(ix->first_only, ql)) {   /* offer_one's test, inline */
-					uint32_t p = ix->entry[ix->off[ql]];
-					if ((double)x[l] * ix->px[p] + (double)y[l] * ix->py[p] + (double)z[l] * ix->pz[p] <=
-					    ix->best[p >> 1])
-						continue;
-				}
+				if (first_only_skip(ix, ql, x[l], y[l], z[l]))   /* offer_one's test, inline */
+					continue;
 			}
 			offer_one(ix, al[l], fu[l] != 0, ql, k + l, hint, at, cell, &nr);
 		}
