@@ -2,7 +2,8 @@
  * test_motion.c — relative motions: A X = X B on exact data, the angle pre-selection
  * (counts, angles, axes), capacity and validity errors, and the screw congruence gate
  * (exact data kept whole, gross eye outliers removed with their frames, fixed and
- * derived tolerances, reports that add up, outputs untouched on failure).
+ * derived tolerances, reports that add up, outputs untouched on failure), and the row
+ * classification of the motions generated on the fly against the one-pair one.
  */
 #include "ec_test.h"
 
@@ -245,6 +246,47 @@ static void test_gate_drops_outlier_frames(void **state)
 	}
 }
 
+/* ec_scan_row (8 lanes where the CPU has AVX2, then 4, then one) gives every motion the
+ * class and the axis and angle of ec_scan_pair, bit for bit: a session with misdetected
+ * boards (all classes occur), rows started at every offset so that each loop and tail
+ * sees every lane. */
+static struct ec_scan SC;
+static struct ec_motion ROW[EC_MAX_FRAMES];
+
+static void test_scan_row_same_as_pair(void **state)
+{
+	(void)state;
+	struct ec_pose X;
+	struct synth_cfg c = synth_default(300, 7);
+	c.outlier_frac = 0.05;
+	synth_session(&c, &S, &X, NULL);
+	struct ec_gate_report rep;
+	struct ec_gate_options o;
+	ec_gate_options_default(&o);
+	assert_int_equal(ec_scan_init(&SC, &S, THETA_T, &o, &rep), EC_OK);
+	uint32_t bad = 0, seen[EC_SCAN_N_CLASSES] = {0};
+	for (uint32_t i = 0; i + 1 < S.n; i++) {
+		uint32_t j0 = i + 1 + i % 11 < S.n ? i + 1 + i % 11 : i + 1;
+		uint32_t count[EC_SCAN_N_CLASSES] = {0}, want[EC_SCAN_N_CLASSES] = {0};
+		uint32_t got = ec_scan_row(&SC, i, j0, S.n, 1, ROW, count), k = 0;
+		for (uint32_t j = j0; j < S.n; j++) {
+			struct ec_motion m;
+			enum ec_scan_class cl = ec_scan_pair(&SC, i, j, &m);
+			want[cl]++;
+			seen[cl]++;
+			if (cl != EC_SCAN_KEPT)
+				continue;
+			bad += k >= got || ROW[k].i != m.i || ROW[k].j != m.j || memcmp(ROW[k].axis, m.axis, sizeof m.axis) ||
+			       ROW[k].angle_rad != m.angle_rad;
+			k++;
+		}
+		bad += k != got || memcmp(count, want, sizeof count) != 0;
+	}
+	assert_int_equal(bad, 0);
+	for (int cl = 0; cl < EC_SCAN_N_CLASSES; cl++)
+		assert_true(seen[cl] > 0);   /* every class was compared */
+}
+
 static void test_gate_errors_untouched(void **state)
 {
 	(void)state;
@@ -296,6 +338,7 @@ int main(void)
 		cmocka_unit_test(test_gate_exact_keeps_all),
 		cmocka_unit_test(test_gate_drops_outlier_frames),
 		cmocka_unit_test(test_gate_errors_untouched),
+		cmocka_unit_test(test_scan_row_same_as_pair),
 	};
 	return cmocka_run_group_tests_name("motion", tests, NULL, NULL);
 }

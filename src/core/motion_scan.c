@@ -243,10 +243,101 @@ enum ec_scan_class ec_scan_pair(const struct ec_scan *sc, uint32_t i, uint32_t j
 	return classify_f(sc, i, j, 1, m);
 }
 
+#if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__)
+/* Eight motions per AVX2 register where the CPU has it (chosen at run time): the same
+ * CLASSIFY text on 8-lane vectors, i.e. the same float operations lane by lane (add,
+ * mul, div, sqrt, compare; no fused multiply-add: ISO C mode leaves contraction off), so
+ * the classes and axes are those of the 4-lane loop and of ec_scan_pair. */
+#include <immintrin.h>
+#define SCAN_AVX2 1
+#define AVX2 __attribute__((target("avx2")))
+typedef float v8f __attribute__((vector_size(32)));
+typedef int32_t v8i __attribute__((vector_size(32)));
+
+AVX2 static inline v8f ld8(const float *p)
+{
+	v8f v;
+	memcpy(&v, p, sizeof v);
+	return v;
+}
+
+AVX2 static inline v8i ld8i(const int32_t *p)
+{
+	v8i v;
+	memcpy(&v, p, sizeof v);
+	return v;
+}
+
+AVX2 static inline v8f splat8(float x)
+{
+	v8f v = {x, x, x, x, x, x, x, x};
+	return v;
+}
+
+AVX2 static inline v8f v8_abs(v8f a) { return (v8f)((v8i)a & 0x7fffffff); }
+AVX2 static inline v8f v8_sel(v8i m, v8f a, v8f b) { return (v8f)(((v8i)a & m) | ((v8i)b & ~m)); }
+AVX2 static inline v8f v8_sqrt(v8f a) { return (v8f)_mm256_sqrt_ps((__m256)a); }
+
+AVX2 static inline uint32_t popc8(v8i m)
+{
+	return (uint32_t)(-(m[0] + m[1] + m[2] + m[3] + m[4] + m[5] + m[6] + m[7]));
+}
+
+/* ec_scan_row's vector loop for j = *jp .. while 8 fit below j1: the kept motions
+ * appended at out[*kp], the classes counted; *jp and *kp advanced. */
+AVX2 static void scan_row8(const struct ec_scan *sc, uint32_t i, uint32_t *jp, uint32_t j1, int want_angle,
+			   struct ec_motion *out, uint32_t *kp, uint32_t count[EC_SCAN_N_CLASSES])
+{
+	uint32_t k = *kp, j = *jp, jstart = j;
+	const v8f one = splat8(1.0f), zero = splat8(0.0f);
+	const v8i allset = {-1, -1, -1, -1, -1, -1, -1, -1};
+	v8i nsm = {0, 0, 0, 0, 0, 0, 0, 0}, nhf = nsm, nan = nsm, nd = nsm, nfr = nsm;
+	for (; j + 8 <= j1; j += 8) {
+#define J(c) (ld8(sc->f[c] + j))
+#define I(c) (splat8(sc->f[c][i]))
+#define DROPJ (ld8i(sc->dropm + j))
+		CLASSIFY(v8f, v8i, v8_abs, v8_sqrt, v8_sel, V_CMP, allset)
+#undef J
+#undef I
+#undef DROPJ
+		nsm += small;
+		nhf += half;
+		nan += fang;
+		nd += fd;
+		nfr += ffr;
+		for (int q = 0; q < 8; q++)
+			if (kept[q]) {
+				struct ec_motion *m = &out[k++];
+				m->i = (uint16_t)i;
+				m->j = (uint16_t)(j + (uint32_t)q);
+				m->axis[0] = ox[q];
+				m->axis[1] = oy[q];
+				m->axis[2] = oz[q];
+				m->angle_rad = want_angle ? (float)(2.0 * atan2((double)sa[q], (double)aw[q])) : 0.0f;
+			}
+	}
+	count[EC_SCAN_SMALL_ANGLE] += popc8(nsm);
+	count[EC_SCAN_NEAR_HALF_TURN] += popc8(nhf);
+	count[EC_SCAN_ANGLE] += popc8(nan);
+	count[EC_SCAN_D] += popc8(nd);
+	count[EC_SCAN_FRAME] += popc8(nfr);
+	count[EC_SCAN_KEPT] += (j - jstart) - popc8(nsm + nhf + nan + nd + nfr);
+	*jp = j;
+	*kp = k;
+}
+#endif
+
 uint32_t ec_scan_row(const struct ec_scan *sc, uint32_t i, uint32_t j0, uint32_t j1, int want_angle,
 		     struct ec_motion *out, uint32_t count[EC_SCAN_N_CLASSES])
 {
 	uint32_t k = 0, j = j0;
+#if defined(SCAN_AVX2)
+	if (j1 - j0 >= 8 && __builtin_cpu_supports("avx2"))
+		scan_row8(sc, i, &j, j1, want_angle, out, &k, count);
+	uint32_t jv = j;   /* where the 4-lane loop starts */
+#else
+	uint32_t jv = j0;
+#endif
 	const v4f one = {1, 1, 1, 1}, zero = {0, 0, 0, 0};
 	const v4i allset = {-1, -1, -1, -1};
 	v4i nsm = {0, 0, 0, 0}, nhf = nsm, nan = nsm, nd = nsm, nfr = nsm;
@@ -279,7 +370,7 @@ uint32_t ec_scan_row(const struct ec_scan *sc, uint32_t i, uint32_t j0, uint32_t
 	count[EC_SCAN_ANGLE] += popc4(nan);
 	count[EC_SCAN_D] += popc4(nd);
 	count[EC_SCAN_FRAME] += popc4(nfr);
-	count[EC_SCAN_KEPT] += (j - j0) - popc4(nsm + nhf + nan + nd + nfr);
+	count[EC_SCAN_KEPT] += (j - jv) - popc4(nsm + nhf + nan + nd + nfr);
 	for (; j < j1; j++) {
 		enum ec_scan_class c = classify_f(sc, i, j, want_angle, &out[k]);
 		count[c]++;
