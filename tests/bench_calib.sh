@@ -11,8 +11,14 @@ top=${ENDOCAL_TOP:-$(cd "$(dirname "$0")/.." && pwd)}
 bin=$build/bin/endocal
 md=$top/docs/bench-calibration.md
 svg=$top/docs/bench-calibration.svg
-"$bin" bench --frames "${BENCH_FRAMES:-100,270,500,1000,2048,4096}" --seeds "${BENCH_SEEDS:-5}" \
-	--outliers 0.05 --md "$md"
+if [ "${BENCH_PROC_ONLY:-0}" = 1 ]; then
+	# only the whole-process part: the method tables of the last full run stay (run it
+	# with the same binary), this part and what followed it are written anew
+	sed -i '/^## Whole process/,$d' "$md"
+else
+	"$bin" bench --frames "${BENCH_FRAMES:-100,270,500,1000,2048,4096}" --seeds "${BENCH_SEEDS:-5}" \
+		--outliers 0.05 --md "$md"
+fi
 
 ours_sizes=${BENCH_PROC_FRAMES:-100 270 500 1000 2048 4096}
 park_max=1000
@@ -27,11 +33,13 @@ median() { printf '%s\n' "$@" | sort -g | awk '{v[NR] = $1} END {print (NR % 2) 
 
 # wall ms of one run of the command, its JSON to $tmp/out.json (exit 3, below the
 # acceptance limits, still writes it: the 100-frame session is)
+# and its CPU ms (user + system, bash's time) to $tmp/cpu.txt
 wall_ms() {
-	local t0=$EPOCHREALTIME rc=0
-	"${pin[@]}" "$@" >"$tmp/out.json" 2>"$tmp/err.txt" || rc=$?
+	local t0=$EPOCHREALTIME rc=0 TIMEFORMAT='%3U %3S'
+	{ time "${pin[@]}" "$@" >"$tmp/out.json" 2>"$tmp/err.txt" || rc=$?; } 2>"$tmp/time.txt"
 	local t1=$EPOCHREALTIME
 	[ "$rc" -eq 0 ] || [ "$rc" -eq 3 ] || { cat "$tmp/err.txt" >&2; return 1; }
+	awk '{printf "%.1f", ($1 + $2) * 1000}' "$tmp/time.txt" >"$tmp/cpu.txt"
 	awk -v a="$t0" -v b="$t1" 'BEGIN {printf "%.2f", (b - a) * 1000}'
 }
 
@@ -55,22 +63,25 @@ load=$(cut -d' ' -f1-3 /proc/loadavg)
 	echo "the whole process (start, reading the CSV, calibration, JSON), ${pin[*]:-not pinned}; load average"
 	echo "when this part started: $load (2 cores shared, so wall times are inflated by the load;"
 	echo "the fastest run is the least disturbed). \"calibration ms\" is the calibration's own"
-	echo "timing_ms.total (median); \"M instr.\": instructions of one whole process under callgrind"
+	echo "timing_ms.total (median); \"CPU ms\": user + system time of the process (median; less"
+	echo "disturbed by the load than the wall time); \"M instr.\": instructions of one whole process under callgrind"
 	echo "(independent of the load). Targets: issue 9. Plot: [bench-calibration.svg](bench-calibration.svg) (log-log)."
 	echo
-	echo "| frames | ours: process wall ms (fastest) | ours: calibration ms | ours: M instr. | target ms | deg / mm vs truth | OpenCV PARK: process wall ms | PARK deg / mm |"
-	echo "|---:|---:|---:|---:|---:|---|---:|---|"
+	echo "| frames | ours: process wall ms (fastest) | ours: process CPU ms | ours: calibration ms | ours: M instr. | target ms | deg / mm vs truth | OpenCV PARK: process wall ms | PARK deg / mm |"
+	echo "|---:|---:|---:|---:|---:|---:|---|---:|---|"
 } >>"$md"
 : >"$tmp/ours.dat"
 : >"$tmp/park.dat"
 : >"$tmp/targets.txt"
 for n in $ours_sizes; do
 	"$bin" synth --frames "$n" --seed 1000 --out "$tmp/s.csv" --truth "$tmp/t.json" >/dev/null
-	w=() c=()
+	w=() c=() u=()
 	for r in $(seq $reps); do
 		w+=("$(wall_ms "$bin" calibrate --json --truth "$tmp/t.json" "$tmp/s.csv")")
 		c+=("$(json_num total)")
+		u+=("$(cat "$tmp/cpu.txt")")
 	done
+	mu=$(median "${u[@]}")
 	acc="$(printf '%.4f / %.3f' "$(json_num rot_err_deg)" "$(json_num trans_err_mm)")"
 	mw=$(median "${w[@]}")
 	fw=$(printf '%s\n' "${w[@]}" | sort -g | head -1)
@@ -78,10 +89,10 @@ for n in $ours_sizes; do
 	ins=$(instr_m "$bin" calibrate --json --truth "$tmp/t.json" "$tmp/s.csv")
 	tg=$(target "$n")
 	if [ "$tg" != - ]; then
-		awk -v n="$n" -v t="$tg" -v m="$mw" -v f="$fw" 'BEGIN {
+		awk -v n="$n" -v t="$tg" -v m="$mw" -v f="$fw" -v u="$mu" 'BEGIN {
 			if (f + 0 < t + 0) v = "met by the fastest run"; else v = sprintf("missed: fastest run %.0f ms, %.1f times the target", f, f / t)
 			if (m + 0 < t + 0) v = "met (median)"
-			printf "- %s frames, target %s ms: median %.1f ms, %s.\n", n, t, m, v }' >>"$tmp/targets.txt"
+			printf "- %s frames, target %s ms: median %.1f ms, %s; CPU %.0f ms (%.1f times the target).\n", n, t, m, v, u, u / t }' >>"$tmp/targets.txt"
 	fi
 	pw="-" pacc="-"
 	if [ "$n" -le "$park_max" ]; then
@@ -93,7 +104,7 @@ for n in $ours_sizes; do
 		pacc="$(printf '%.4f / %.3f' "$(json_num rot_err_deg)" "$(json_num trans_err_mm)")"
 		echo "$n $pw" >>"$tmp/park.dat"
 	fi
-	row="| $n | $mw ($fw) | $(printf '%.2f' "$(median "${c[@]}")") | $ins | $tg | $acc | $pw | $pacc |"
+	row="| $n | $mw ($fw) | $mu | $(printf '%.2f' "$(median "${c[@]}")") | $ins | $tg | $acc | $pw | $pacc |"
 	echo "$row"
 	echo "$row" >>"$md"
 done

@@ -173,8 +173,9 @@ struct ec_scan {
 	double htx[EC_MAX_FRAMES], hty[EC_MAX_FRAMES], htz[EC_MAX_FRAMES];
 	double ew[EC_MAX_FRAMES], ex[EC_MAX_FRAMES], ey[EC_MAX_FRAMES], ez[EC_MAX_FRAMES];
 	double etx[EC_MAX_FRAMES], ety[EC_MAX_FRAMES], etz[EC_MAX_FRAMES];
-	/* the same in float for the classification of the passes (4 motions per SSE
-	 * register), and the drop flags as lane masks */
+	/* the same in float for the classification of the passes (8 motions per AVX2
+	 * register where the CPU has it, else 4 per SSE register), and the drop flags as
+	 * lane masks */
 	float f[14][EC_MAX_FRAMES];
 	int32_t dropm[EC_MAX_FRAMES];
 	float fc_small, fc_half, ft_lo, ft_hi, fd_center, fd_tol;

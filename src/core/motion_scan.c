@@ -10,8 +10,9 @@
  * ec_motion_gate uses) share the scalar part w = q_Hi . q_Hj, and vec(a) = vec(q) - 2 C
  * with C = v_i x v_j, so both cost little more than one product. The rest is
  * screw_residual of motion.c, except the angle test (see motion.h). The passes classify
- * in float, four motions per SSE register (CLASSIFY: one text for the vector loop and
- * the scalar ec_scan_pair); the gate's samples (tolerances, consensus) use double.
+ * in float, eight motions per AVX2 register where the CPU has it and four per SSE
+ * register otherwise (CLASSIFY: one text for both vector loops and the scalar
+ * ec_scan_pair); the gate's samples (tolerances, consensus) use double.
  */
 #include <math.h>
 #include <string.h>
