@@ -194,6 +194,43 @@ static inline v4f v_sqrt(v4f a)
 	f = SEL(CMP(<, z * f, 0.0f), -f, f);                                                  \
 	T ox = x * f, oy = y * f, oz = z * f;
 
+/* ec_scan_row's vector loop, W lanes of types T (float) and M (mask), with the lane
+ * helpers of CLASSIFY (J, I, DROPJ defined by the caller) and SPLAT: the motions (i, j)
+ * from j on while W fit below j1, the kept ones appended at out[k], the classes added
+ * to count[]; j and k are advanced. */
+#define ROW_LOOP(W, T, M, SPLAT, ABS, SQRT, SEL, POPC)                                         \
+	do {                                                                                  \
+		const T one = SPLAT(1.0f), zero = SPLAT(0.0f);                                 \
+		const M nil = {0}, allset = ~nil;                                             \
+		M nsm = nil, nhf = nil, nan = nil, nd = nil, nfr = nil;                        \
+		uint32_t jstart = j;                                                          \
+		for (; j + W <= j1; j += W) {                                                 \
+			CLASSIFY(T, M, ABS, SQRT, SEL, V_CMP, allset)                        \
+			nsm += small;                                                         \
+			nhf += half;                                                          \
+			nan += fang;                                                          \
+			nd += fd;                                                             \
+			nfr += ffr;                                                           \
+			for (int q = 0; q < W; q++)                                           \
+				if (kept[q]) {                                                \
+					struct ec_motion *m = &out[k++];                      \
+					m->i = (uint16_t)i;                                   \
+					m->j = (uint16_t)(j + (uint32_t)q);                   \
+					m->axis[0] = ox[q];                                   \
+					m->axis[1] = oy[q];                                   \
+					m->axis[2] = oz[q];                                   \
+					m->angle_rad = want_angle ? (float)(2.0 * atan2((double)sa[q], (double)aw[q])) \
+								  : 0.0f;                     \
+				}                                                             \
+		}                                                                             \
+		count[EC_SCAN_SMALL_ANGLE] += POPC(nsm);                                      \
+		count[EC_SCAN_NEAR_HALF_TURN] += POPC(nhf);                                   \
+		count[EC_SCAN_ANGLE] += POPC(nan);                                            \
+		count[EC_SCAN_D] += POPC(nd);                                                 \
+		count[EC_SCAN_FRAME] += POPC(nfr);                                            \
+		count[EC_SCAN_KEPT] += (j - jstart) - POPC(nsm + nhf + nan + nd + nfr);       \
+	} while (0)
+
 /* one motion, scalar float; returns its class and, when kept and m != NULL, *m */
 static enum ec_scan_class classify_f(const struct ec_scan *sc, uint32_t i, uint32_t j, int want_angle,
 				     struct ec_motion *m)
@@ -289,40 +326,14 @@ AVX2 static inline uint32_t popc8(v8i m)
 AVX2 static void scan_row8(const struct ec_scan *sc, uint32_t i, uint32_t *jp, uint32_t j1, int want_angle,
 			   struct ec_motion *out, uint32_t *kp, uint32_t count[EC_SCAN_N_CLASSES])
 {
-	uint32_t k = *kp, j = *jp, jstart = j;
-	const v8f one = splat8(1.0f), zero = splat8(0.0f);
-	const v8i allset = {-1, -1, -1, -1, -1, -1, -1, -1};
-	v8i nsm = {0, 0, 0, 0, 0, 0, 0, 0}, nhf = nsm, nan = nsm, nd = nsm, nfr = nsm;
-	for (; j + 8 <= j1; j += 8) {
+	uint32_t k = *kp, j = *jp;
 #define J(c) (ld8(sc->f[c] + j))
 #define I(c) (splat8(sc->f[c][i]))
 #define DROPJ (ld8i(sc->dropm + j))
-		CLASSIFY(v8f, v8i, v8_abs, v8_sqrt, v8_sel, V_CMP, allset)
+	ROW_LOOP(8, v8f, v8i, splat8, v8_abs, v8_sqrt, v8_sel, popc8);
 #undef J
 #undef I
 #undef DROPJ
-		nsm += small;
-		nhf += half;
-		nan += fang;
-		nd += fd;
-		nfr += ffr;
-		for (int q = 0; q < 8; q++)
-			if (kept[q]) {
-				struct ec_motion *m = &out[k++];
-				m->i = (uint16_t)i;
-				m->j = (uint16_t)(j + (uint32_t)q);
-				m->axis[0] = ox[q];
-				m->axis[1] = oy[q];
-				m->axis[2] = oz[q];
-				m->angle_rad = want_angle ? (float)(2.0 * atan2((double)sa[q], (double)aw[q])) : 0.0f;
-			}
-	}
-	count[EC_SCAN_SMALL_ANGLE] += popc8(nsm);
-	count[EC_SCAN_NEAR_HALF_TURN] += popc8(nhf);
-	count[EC_SCAN_ANGLE] += popc8(nan);
-	count[EC_SCAN_D] += popc8(nd);
-	count[EC_SCAN_FRAME] += popc8(nfr);
-	count[EC_SCAN_KEPT] += (j - jstart) - popc8(nsm + nhf + nan + nd + nfr);
 	*jp = j;
 	*kp = k;
 }
@@ -335,43 +346,14 @@ uint32_t ec_scan_row(const struct ec_scan *sc, uint32_t i, uint32_t j0, uint32_t
 #if defined(SCAN_AVX2)
 	if (j1 - j0 >= 8 && __builtin_cpu_supports("avx2"))
 		scan_row8(sc, i, &j, j1, want_angle, out, &k, count);
-	uint32_t jv = j;   /* where the 4-lane loop starts */
-#else
-	uint32_t jv = j0;
 #endif
-	const v4f one = {1, 1, 1, 1}, zero = {0, 0, 0, 0};
-	const v4i allset = {-1, -1, -1, -1};
-	v4i nsm = {0, 0, 0, 0}, nhf = nsm, nan = nsm, nd = nsm, nfr = nsm;
-	for (; j + 4 <= j1; j += 4) {
 #define J(c) (ld4(sc->f[c] + j))
 #define I(c) (splat4(sc->f[c][i]))
 #define DROPJ (ld4i(sc->dropm + j))
-		CLASSIFY(v4f, v4i, v_abs, v_sqrt, v_sel, V_CMP, allset)
+	ROW_LOOP(4, v4f, v4i, splat4, v_abs, v_sqrt, v_sel, popc4);
 #undef J
 #undef I
 #undef DROPJ
-		nsm += small;
-		nhf += half;
-		nan += fang;
-		nd += fd;
-		nfr += ffr;
-		for (int q = 0; q < 4; q++)
-			if (kept[q]) {
-				struct ec_motion *m = &out[k++];
-				m->i = (uint16_t)i;
-				m->j = (uint16_t)(j + (uint32_t)q);
-				m->axis[0] = ox[q];
-				m->axis[1] = oy[q];
-				m->axis[2] = oz[q];
-				m->angle_rad = want_angle ? (float)(2.0 * atan2((double)sa[q], (double)aw[q])) : 0.0f;
-			}
-	}
-	count[EC_SCAN_SMALL_ANGLE] += popc4(nsm);
-	count[EC_SCAN_NEAR_HALF_TURN] += popc4(nhf);
-	count[EC_SCAN_ANGLE] += popc4(nan);
-	count[EC_SCAN_D] += popc4(nd);
-	count[EC_SCAN_FRAME] += popc4(nfr);
-	count[EC_SCAN_KEPT] += (j - jv) - popc4(nsm + nhf + nan + nd + nfr);
 	for (; j < j1; j++) {
 		enum ec_scan_class c = classify_f(sc, i, j, want_angle, &out[k]);
 		count[c]++;
