@@ -81,6 +81,9 @@ static struct mock {
 	                       meanwhile are answered after it, in order) */
 	int64_t busy_until; /* the device answers nothing before then */
 	long late_sent;
+	int corrupt_after_late; /* the tracking reply after a late one: 1 bad CRC, 2 a byte lost */
+	int corrupt_pending;
+	long corrupted;
 	long overlaps;      /* tracking commands that came while a reply was still due */
 	char line[2048];
 	size_t line_len;
@@ -154,6 +157,16 @@ static void device_line(void)
 		M.late_next--;
 		M.late_sent++;
 		delay += M.late_ns;
+		M.corrupt_pending = M.corrupt_after_late;
+	} else if (M.corrupt_pending && dev.last_tracking && n > 8) {
+		if (M.corrupt_pending == 1) {
+			out[n - 2] ^= 0x01; /* the BX body's CRC */
+		} else {
+			memmove(out + n / 2, out + n / 2 + 1, n - n / 2 - 1); /* a body byte lost */
+			n--;
+		}
+		M.corrupt_pending = 0;
+		M.corrupted++;
 	}
 	if (n) {
 		push_reply(out, n, t_dev + delay);
@@ -1056,6 +1069,58 @@ static void test_late_reply_keeps_pairing(void **state)
 	assert_int_equal(k->frames_lost, k->frames_lost_stalled);
 }
 
+static void test_bad_reply_while_draining(void **state)
+{
+	(void)state;
+	/* a late reply, and the reply to the retry (sent at the timeout) damaged: that reply
+	 * answered the retry, so the driver asks again at once; it must not wait a reply
+	 * timeout of silence for an answer that has come, nor leave the damage unretried */
+	setup_world(0, NULL);
+	struct ndi_driver_config c = base_cfg(1);
+	assert_int_equal(start(&c), EC_OK);
+	run_until(M.now + 3000 * MS_);
+	assert_int_equal(ndi_driver_state(&drv), NDI_STATE_TRACKING);
+	const struct ndi_driver_counters *k = ndi_driver_counters(&drv);
+	const uint64_t lost0 = k->frames_lost;
+	M.late_next = 1;
+	M.late_ns = 150 * MS_;
+	M.corrupt_after_late = 1;
+	run_until(M.now + 2000 * MS_);
+	print_message("late reply, then a bad one: %llu timeouts, %llu CRC errors, %llu retries, %llu written off, "
+		      "%llu frames lost\n",
+		      (unsigned long long)k->timeouts, (unsigned long long)k->crc_errors, (unsigned long long)k->retries,
+		      (unsigned long long)k->requests_written_off, (unsigned long long)(k->frames_lost - lost0));
+	assert_int_equal(M.late_sent, 1);
+	assert_int_equal(M.corrupted, 1);
+	assert_int_equal(k->timeouts, 1);
+	assert_int_equal(k->crc_errors, 1);
+	assert_int_equal(k->retries, k->timeouts + k->crc_errors);
+	assert_int_equal(k->requests_written_off, 0);
+	assert_int_equal(k->reconnects, 0);
+	assert_int_equal(M.overlaps, 1);
+	/* the late reply's 150 ms (9 frames) and the damaged one's frame, no drain wait on top */
+	assert_true(k->frames_lost - lost0 <= 11);
+	assert_int_equal(k->frames_lost, k->frames_lost_stalled);
+
+	/* the same with a byte of that reply lost: truncated after quiet_ms, retried */
+	const uint64_t lost1 = k->frames_lost, retries1 = k->retries;
+	M.late_next = 1;
+	M.corrupt_after_late = 2;
+	run_until(M.now + 2000 * MS_);
+	print_message("late reply, then a truncated one: %llu truncated, %llu retries, %llu written off, %llu frames "
+		      "lost\n",
+		      (unsigned long long)k->truncated, (unsigned long long)(k->retries - retries1),
+		      (unsigned long long)k->requests_written_off, (unsigned long long)(k->frames_lost - lost1));
+	assert_int_equal(M.late_sent, 2);
+	assert_int_equal(M.corrupted, 2);
+	assert_int_equal(k->timeouts, 2);
+	assert_int_equal(k->truncated, 1);
+	assert_int_equal(k->retries, k->timeouts + k->crc_errors + k->truncated);
+	assert_int_equal(k->requests_written_off, 0);
+	assert_true(k->frames_lost - lost1 <= 11);
+	assert_int_equal(k->frames_lost, k->frames_lost_stalled);
+}
+
 /* Over a link without a line (TCP): CONNECT until the connect completes, INIT then VER
  * (no COMM), tracking with every frame; a silent device gets a new connection, never a
  * break; a connect that never completes times out into the back-off. */
@@ -1222,6 +1287,7 @@ int main(void)
 		cmocka_unit_test(test_frame_counter_jump),      cmocka_unit_test(test_noise_ends_quiet_wait),
 		cmocka_unit_test(test_late_reply_keeps_pairing), cmocka_unit_test(test_network_link),
 		cmocka_unit_test(test_wired_tools),     cmocka_unit_test(test_health_counts),
+		cmocka_unit_test(test_bad_reply_while_draining),
 	};
 	return cmocka_run_group_tests(tests, group_setup, group_teardown);
 }

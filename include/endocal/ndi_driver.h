@@ -33,7 +33,9 @@
  * After a reply, while requests are still outstanding, no new request goes out until
  * they are answered (their replies are frames like any other) or the line has been
  * quiet for reply_timeout_ms (each outstanding request gets at most one reply timeout
- * in all); then they are written off (requests_written_off) and tracking goes on. So a
+ * in all); then they are written off (requests_written_off) and tracking goes on. A
+ * reply that comes bad or stops half way meanwhile answered the oldest of them: it is
+ * counted and retried like any bad reply (the retry waits for the others). So a
  * late reply neither shifts t_frame_ns nor leaves the driver one reply behind
  * (late_replies counts them). Not covered: a device late beyond the reply timeout on
  * every reply, or a reply more than a reply timeout after the one before it while
@@ -315,7 +317,8 @@ struct ndi_driver {
 	                                  first (beyond the capacity the last is repeated:
 	                                  an earlier time is a safe bound) */
 	int draining;                  /* a reply came with requests still unanswered: no
-	                                  new request until they are answered or written off */
+	                                  new request until they are answered or written off
+	                                  (waiting stays set: their replies are checked as any) */
 	int64_t drain_limit_ns;        /* the wait for them ends by then at the latest */
 	int ask_late, reply_slow;      /* stall marks of the current and the last request */
 	int64_t next_ask_ns;

@@ -280,12 +280,14 @@ static int feed_bytes(struct ndi_driver *d, const uint8_t *data, size_t n, int64
 	d->count.crc_errors = d->parser.crc_errors;
 	d->count.format_errors = d->parser.format_errors;
 	d->count.garbage_bytes = d->parser.garbage_bytes;
-	if (d->quiet_wait)
+	if (d->quiet_wait) {
 		d->deadline_ns = ndi_drv_quiet_deadline_ns(d);
-	else if (d->draining)
-		d->deadline_ns = ndi_drv_drain_deadline_ns(d);
-	else if (d->waiting && d->parser.len > 0)
-		d->trunc_check_ns = now + ndi_drv_quiet_ns(d);
+	} else {
+		if (d->draining)
+			d->deadline_ns = ndi_drv_drain_deadline_ns(d);
+		if (d->waiting && d->parser.len > 0)
+			d->trunc_check_ns = now + ndi_drv_quiet_ns(d);
+	}
 	return frames;
 }
 

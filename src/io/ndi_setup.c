@@ -374,6 +374,11 @@ void ndi_drv_on_timer(struct ndi_driver *d, int64_t now)
 		retry_or_escalate(d, now, EC_EPROTO);
 		return;
 	}
+	if (d->waiting && d->draining) {
+		/* no reply to the outstanding requests in time: written off, not retried */
+		ndi_drv_track_timer(d, now);
+		return;
+	}
 	if (d->waiting) {
 		d->count.timeouts++;
 		d->waiting = 0;

@@ -211,6 +211,20 @@ static void schedule_ask(struct ndi_driver *d, int64_t now, int64_t spacing)
 	d->deadline_ns = d->next_ask_ns;
 }
 
+/* Draining: the reply to the oldest outstanding request is awaited (waiting stays set,
+ * so that a reply that comes bad or stops half way is rejected, counted and retried as
+ * any other: it answered that request), with the drain's deadline instead of a reply
+ * timeout; when it passes, ndi_drv_track_timer writes the requests off. */
+static void keep_draining(struct ndi_driver *d, int64_t now)
+{
+	if (!d->draining) {
+		d->draining = 1;
+		d->drain_limit_ns = now + (int64_t)(d->n_out < 64 ? d->n_out : 64) * ndi_drv_timeout_ns(d, 0);
+	}
+	d->waiting = 1; /* the parser still expects the tracking reply */
+	d->deadline_ns = ndi_drv_drain_deadline_ns(d);
+}
+
 /* After a tracking reply: the next request, or - when requests are still unanswered
  * (one timed out and was re-sent, and this was the late reply to it) - none until they
  * are answered or a reply timeout of silence has passed (then they are written off):
@@ -223,12 +237,7 @@ static void after_tracking_reply(struct ndi_driver *d, int64_t now, int64_t spac
 		schedule_ask(d, now, spacing);
 		return;
 	}
-	d->waiting = 0;
-	if (!d->draining) {
-		d->draining = 1;
-		d->drain_limit_ns = now + (int64_t)(d->n_out < 64 ? d->n_out : 64) * ndi_drv_timeout_ns(d, 0);
-	}
-	d->deadline_ns = ndi_drv_drain_deadline_ns(d);
+	keep_draining(d, now);
 }
 
 /* The health counts of a new frame: system status bits, per tool valid/missing and
@@ -379,6 +388,14 @@ void ndi_drv_tracking_failed(struct ndi_driver *d, int64_t now, int status, cons
 	ndi_proto_flush(&d->parser);
 	d->next_ask_ns = now;
 	d->deadline_ns = now;
+	if (d->draining) {
+		/* a bad reply while draining: the retry goes out at once when it was the last
+		 * one due, else once the others are answered or written off */
+		if (d->n_out == 0)
+			d->draining = 0;
+		else
+			keep_draining(d, now);
+	}
 }
 
 /* The tracking timer: the end of a drain (the requests still outstanding written off),
@@ -395,6 +412,7 @@ void ndi_drv_track_timer(struct ndi_driver *d, int64_t now)
 		d->count.requests_written_off += d->n_out;
 		d->n_out = 0;
 		d->draining = 0;
+		d->waiting = 0;
 		ndi_proto_flush(&d->parser);
 	}
 	if (!d->waiting && now >= d->next_ask_ns)
