@@ -6,7 +6,8 @@
 #   sim_start ARGS...      starts polaris-sim (pty link $WORK/pty, pid, stats, frame log)
 #   sim_start_tcp ARGS...  the same over TCP (--tcp 127.0.0.1:0); sets SIM_ADDR to the
 #                          address it listens on
-#   sim_stop               SIGTERM, waits (stats are final after it)
+#   sim_stop               SIGTERM, waits (stats are final after it); KEEP=1 keeps each
+#                          run's files in $WORK/run.N and $WORK itself
 #   track ARGS...          endocal track with the test timings; CSV to $WORK/track.csv
 #   track_tcp ARGS...      the same with --transport tcp --port $SIM_ADDR
 #   kv FILE KEY            value of KEY= in a key=value file
@@ -15,9 +16,10 @@
 # The emulator and the driver run at real-time priority when allowed (as the daemon's
 # tracker thread does in production): on a loaded 2-core machine a 17 ms scheduling gap
 # would otherwise lose a 60 Hz frame that no driver could have read. Without the right
-# to do so they run normally.
+# to do so they run normally; ENDOCAL_IT_RT=0 runs them normally anyway (a CI machine
+# or container without that right, reproduced on one that has it).
 RT=
-if chrt -f 10 true 2>/dev/null; then RT="chrt -f 10"; fi
+if [ "${ENDOCAL_IT_RT:-1}" != 0 ] && chrt -f 10 true 2>/dev/null; then RT="chrt -f 10"; fi
 
 ndi_setup() {
 	BUILD=${1:?usage: $0 BUILD}
@@ -63,11 +65,17 @@ sim_start_tcp() {
 	echo "polaris-sim --tcp did not start:"; cat "$WORK/sim.err"; exit 1
 }
 
+# with KEEP set, each emulator run's files are kept in $WORK/run.N (N = 1, 2, ... in order)
 sim_stop() {
 	if [ -n "${SIM_PID:-}" ]; then
 		kill "$SIM_PID" 2>/dev/null
 		wait "$SIM_PID" 2>/dev/null
 		SIM_PID=
+		if [ -n "${KEEP:-}" ]; then
+			KEEP_N=$((${KEEP_N:-0} + 1))
+			mkdir -p "$WORK/run.$KEEP_N"
+			cp "$WORK"/sim.* "$WORK"/track.* "$WORK"/frames.csv "$WORK/run.$KEEP_N/" 2>/dev/null
+		fi
 	fi
 }
 
