@@ -13,6 +13,11 @@ ROMS="--rom $WORK/rom0.rom --rom $WORK/rom1.rom"
 # faults that are not about timeouts run with a long reply timeout, so that a loaded
 # machine stalling a process for 100s of ms does not add timeouts to the counts
 LONG="--reply-timeout-ms 1000"
+# the reply faults end --faults-until 2.2 s into tracking, ~0.6 s before the driver stops
+# (its set-up takes ~0.2 s of the 3 s): every damaged reply has been read and dealt with
+# by then (a reply timeout, a drain and a quiet wait are 220 ms at most), so the counts
+# can be equal. Without it a reply damaged in the last few ms is never read.
+UNTIL="--faults-until 2.2"
 unexplained() { echo $(( $(kv "$WORK/track.cnt" frames_lost) - $(kv "$WORK/track.cnt" frames_lost_stalled) )); }
 
 # tracking resumed: within the last N seconds of frame numbers, >= 75% of the frames
@@ -31,7 +36,7 @@ alive() { # run_seconds
 }
 
 echo "== corrupted CRCs (5% of tracking replies)"
-sim_start --crc-rate 0.05 --seed 11
+sim_start --crc-rate 0.05 --seed 11 $UNTIL
 track $ROMS $LONG --duration 3
 sim_stop
 c=$(kv "$WORK/sim.stats" crc_corrupted)
@@ -43,7 +48,7 @@ expect_eq "frames lost not explained by a stall or a fault" "$(unexplained)" 0
 expect_eq "frames kept coming" "$(alive 3)" 1
 
 echo "== dropped bytes (5% of tracking replies lose one byte)"
-sim_start --drop-rate 0.05 --seed 12
+sim_start --drop-rate 0.05 --seed 12 $UNTIL
 track $ROMS --duration 3
 sim_stop
 d=$(kv "$WORK/sim.stats" bytes_dropped)
@@ -59,14 +64,12 @@ expect_eq "reconnects" "$(kv "$WORK/track.cnt" reconnects)" 0
 expect_eq "frames kept coming" "$(alive 3)" 1
 
 echo "== garbage before replies (10%)"
-sim_start --garbage-rate 0.1 --seed 13
+sim_start --garbage-rate 0.1 --seed 13 $UNTIL
 track $ROMS $LONG --duration 3
 sim_stop
 g=$(kv "$WORK/sim.stats" garbage_inserted)
 expect_ge "garbage bytes inserted" "$g" 10
-# the run may end between a reply's garbage and the reply: up to 8 bytes not yet counted
-expect_le "garbage bytes skipped <= inserted" "$(kv "$WORK/track.cnt" garbage_bytes)" "$g"
-expect_ge "garbage bytes skipped >= inserted - 8" "$(kv "$WORK/track.cnt" garbage_bytes)" $((g - 8))
+expect_eq "garbage bytes skipped = inserted" "$(kv "$WORK/track.cnt" garbage_bytes)" "$g"
 expect_eq "retries" "$(kv "$WORK/track.cnt" retries)" 0
 expect_eq "frames lost not explained by a stall" "$(unexplained)" 0
 

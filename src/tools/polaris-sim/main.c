@@ -454,7 +454,10 @@ static void handle_line(struct sim *s, int64_t now)
 	uint8_t out[NDI_PROTO_MAX_REPLY];
 	long nb = 0;
 	size_t n = sim_device_command(d, s->line, s->line_len, now, out, sizeof out, &nb);
-	if (d->last_tracking && n > 0 && d->fault.late_ms > 0) {
+	/* wire faults hit tracking replies only (set-up stays deterministic), and only
+	 * before --faults-until, so that a host stopping after it has seen every one */
+	const int wire = d->last_tracking && (d->fault.rate_until <= 0 || tt < d->fault.rate_until);
+	if (wire && n > 0 && d->fault.late_ms > 0) {
 		/* the frame is the one current now; the reply leaves late */
 		if (!s->late_prev && sim_uniform(d) < d->fault.late_rate) {
 			memcpy(s->late_buf, out, n);
@@ -468,8 +471,7 @@ static void handle_line(struct sim *s, int64_t now)
 		}
 		s->late_prev = 0;
 	}
-	/* wire faults hit tracking replies only, so set-up stays deterministic */
-	send_reply(s, out, n, d->last_tracking);
+	send_reply(s, out, n, wire);
 	if (d->last_tracking && s->send_log)
 		fprintf(s->send_log, "%u,%lld\n", d->last_reply_frame, (long long)now_ns());
 	if (nb > 0) {
@@ -631,6 +633,7 @@ static void usage(FILE *f)
 		"  --duration S         exit after S seconds\n"
 		"faults (times S in seconds since the first TSTART):\n"
 		"  --seed N  --crc-rate P  --drop-rate P  --garbage-rate P  --split (2-4 writes per reply)\n"
+		"  --faults-until S     CRC, drop, garbage and late-reply faults only before S\n"
 		"  --missing S:DUR[:TOOL]  --ir S:DUR  --stall S:MS  --hang S  --hangup S:MS\n"
 		"  --drop-conn S        tcp: close the client's connection at S\n"
 		"  --sys-bits S:DUR:MASK  system status |= MASK (hex: 100 diagnostic pending, 200\n"
@@ -663,7 +666,7 @@ int main(int argc, char **argv)
 	s.dev.fault.oov_tool = -1;
 	enum { O_LINK = 256, O_TTY, O_PID, O_STATS, O_FLOG, O_TRAJ, O_SESS, O_RATE, O_FSTART, O_FW, O_STALE,
 	       O_RESETMS, O_DUR, O_SEED, O_CRC, O_DROP, O_GARB, O_SPLIT, O_MISS, O_IR, O_STALL, O_HANG,
-	       O_HANGUP, O_QUIET, O_SLOG, O_CDELAY, O_LATE, O_TCP, O_DROPC, O_ACTIVE, O_SYSB, O_OOV, O_HELP };
+	       O_HANGUP, O_QUIET, O_SLOG, O_CDELAY, O_LATE, O_TCP, O_DROPC, O_ACTIVE, O_SYSB, O_OOV, O_FUNTIL, O_HELP };
 	static const struct option opts[] = {
 		{"link", 1, 0, O_LINK},         {"tty", 1, 0, O_TTY},         {"pidfile", 1, 0, O_PID},
 		{"stats", 1, 0, O_STATS},       {"frame-log", 1, 0, O_FLOG},  {"trajectory", 1, 0, O_TRAJ},
@@ -676,6 +679,7 @@ int main(int argc, char **argv)
 		{"help", 0, 0, O_HELP},         {"send-log", 1, 0, O_SLOG},  {"comm-delay", 1, 0, O_CDELAY},
 		{"late-reply-ms", 1, 0, O_LATE}, {"tcp", 1, 0, O_TCP},        {"drop-conn", 1, 0, O_DROPC},
 		{"active", 1, 0, O_ACTIVE},     {"sys-bits", 1, 0, O_SYSB},   {"out-of-volume", 1, 0, O_OOV},
+		{"faults-until", 1, 0, O_FUNTIL},
 		{0, 0, 0, 0},
 	};
 	int c;
@@ -721,6 +725,7 @@ int main(int argc, char **argv)
 		case O_CRC: bad = num(optarg, 0, 1, &f->crc_rate); break;
 		case O_DROP: bad = num(optarg, 0, 1, &f->drop_rate); break;
 		case O_GARB: bad = num(optarg, 0, 1, &f->garbage_rate); break;
+		case O_FUNTIL: bad = num(optarg, 1e-3, 1e9, &f->rate_until); break;
 		case O_SPLIT: f->split = 1; break;
 		case O_MISS: bad = parse_window(optarg, &f->missing_at, &f->missing_for, &f->missing_tool); break;
 		case O_IR: bad = parse_window(optarg, &f->ir_at, &f->ir_for, NULL); break;

@@ -66,6 +66,8 @@ struct sim_faults {
 	int late_ms; double late_rate;   /* --late-reply-ms MS[@P] */
 	double sys_at, sys_for; int sys_bits;                /* --sys-bits S:DUR:MASK */
 	double oov_at, oov_for; int oov_tool;                /* --out-of-volume S:DUR[:TOOL] */
+	double rate_until;   /* --faults-until S: the reply faults (CRC, drop, garbage, late)
+	                        hit tracking replies only before S (0: all along) */
 };
 
 struct sim_stats {
