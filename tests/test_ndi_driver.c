@@ -963,6 +963,40 @@ static void test_frame_counter_jump(void **state)
 	assert_int_equal(ndi_driver_counters(&drv)->frames_lost, 0);
 }
 
+static void test_rest_of_broken_reply_skipped(void **state)
+{
+	(void)state;
+	/* a BX header rejected, then the rest of that reply: bytes that happen to read as an
+	 * ASCII line with a hex CRC ('ABCD1234' CR; float data can) are skipped with the rest,
+	 * not counted as a second CRC error: one damaged reply, one error, one retry */
+	setup_world(0, NULL);
+	struct ndi_driver_config c = base_cfg(1);
+	assert_int_equal(start(&c), EC_OK);
+	run_until(M.now + 1500 * MS_);
+	assert_int_equal(ndi_driver_state(&drv), NDI_STATE_TRACKING);
+	M.mute = 1;
+	run_until(M.now + 5 * MS_);
+	assert_true(drv.waiting);
+	static const uint8_t broken[] = {0xC4, 0xA5, 0x10, 0x00, 0x00, 0x00, 'A', 'B', 'C', 'D', '1', '2', '3', '4', '\r'};
+	const struct ndi_driver_counters *k = ndi_driver_counters(&drv);
+	const uint64_t garbage0 = k->garbage_bytes;
+	assert_int_equal(ndi_driver_feed(&drv, broken, 6, M.now), 0);
+	assert_true(drv.quiet_wait);
+	assert_int_equal(ndi_driver_feed(&drv, broken + 6, sizeof broken - 6, M.now + MS_), 0);
+	M.mute = 0;
+	run_until(M.now + 1000 * MS_);
+	print_message("broken header and its rest: %llu CRC errors, %llu format errors, %llu retries, %llu garbage bytes\n",
+		      (unsigned long long)k->crc_errors, (unsigned long long)k->format_errors,
+		      (unsigned long long)k->retries, (unsigned long long)(k->garbage_bytes - garbage0));
+	assert_int_equal(k->crc_errors, 1);
+	assert_int_equal(k->format_errors, 0);
+	assert_int_equal(k->retries, 1);
+	assert_int_equal(k->timeouts, 0);
+	assert_int_equal(k->garbage_bytes - garbage0, sizeof broken - 6);
+	assert_int_equal(ndi_driver_state(&drv), NDI_STATE_TRACKING);
+	assert_true(k->frames > 60);
+}
+
 static void test_noise_ends_quiet_wait(void **state)
 {
 	(void)state;
@@ -1287,7 +1321,7 @@ int main(void)
 		cmocka_unit_test(test_frame_counter_jump),      cmocka_unit_test(test_noise_ends_quiet_wait),
 		cmocka_unit_test(test_late_reply_keeps_pairing), cmocka_unit_test(test_network_link),
 		cmocka_unit_test(test_wired_tools),     cmocka_unit_test(test_health_counts),
-		cmocka_unit_test(test_bad_reply_while_draining),
+		cmocka_unit_test(test_bad_reply_while_draining), cmocka_unit_test(test_rest_of_broken_reply_skipped),
 	};
 	return cmocka_run_group_tests(tests, group_setup, group_teardown);
 }

@@ -167,6 +167,10 @@ void ndi_proto_init(struct ndi_proto_parser *p);
  * calls it before it sends a command after a timeout. */
 void ndi_proto_flush(struct ndi_proto_parser *p);
 
+/* Drops pending bytes and the next n bytes unlooked-at, all counted as garbage (the rest
+ * of a broken reply, which may hold what looks like a reply or a header of its own). */
+void ndi_proto_skip(struct ndi_proto_parser *p, size_t n);
+
 /* Sets what the next reply is decoded as: NDI_REPLY_OKAY, VER, PHSR, PHRQ, TX, BX, or
  * NDI_REPLY_NONE (nothing asked: only RESET, WARNINGxx and ERRORxx decode, any other
  * reply is EC_EPROTO). RESET, WARNINGxx and ERRORxx are recognized whatever is expected.

@@ -265,6 +265,13 @@ static int feed_bytes(struct ndi_driver *d, const uint8_t *data, size_t n, int64
 	d->count.bytes_in += n;
 	d->last_rx_ns = now;
 	while (n > 0) {
+		if (d->quiet_wait) {
+			/* waiting for a quiet line after a bad reply: what comes is the rest of it
+			 * (or noise), skipped unparsed; parsed, a part of it could look like a
+			 * broken header or a line with a CRC and count as an error of its own */
+			ndi_proto_skip(&d->parser, n);
+			break;
+		}
 		size_t used = 0;
 		int rc = ndi_proto_feed(&d->parser, data, n, &used, &d->reply);
 		data += used;

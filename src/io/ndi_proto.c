@@ -158,6 +158,14 @@ void ndi_proto_flush(struct ndi_proto_parser *p)
 	p->bin_need = 0;
 }
 
+void ndi_proto_skip(struct ndi_proto_parser *p, size_t n)
+{
+	if (!p)
+		return;
+	ndi_proto_flush(p);
+	p->garbage_bytes += n;
+}
+
 int ndi_proto_expect(struct ndi_proto_parser *p, enum ndi_reply_kind kind)
 {
 	if (!p)
