@@ -38,8 +38,12 @@ int main(void)
 #include "endocal/daemon.h"
 #include "endocal/ec.h"
 
-#define STEADY_S 4.0          /* the stretch counted */
-#define WARMUP_MAX_S 20.0
+/* The stretch counted lasts STEADY_S and then until it has done the work below (a loaded
+ * machine renders and detects slower: at nice 19 beside a busy loop the camera gave 4
+ * images in 4 s), at most STEADY_MAX_S; the warm-up waits on events, at most WARMUP_MAX_S */
+#define STEADY_S 4.0
+#define STEADY_MAX_S 90.0
+#define WARMUP_MAX_S 90.0
 #define MIN_TRACKER_FRAMES 150 /* in the stretch: 60 Hz * 4 s with margin */
 #define MIN_PAIRS 10
 
@@ -184,7 +188,13 @@ static void test_steady_loop_does_not_allocate(void **state)
 	unsigned long a0 = n_alloc;
 	double t1 = h_now();
 	int cmds = 0;
-	while (h_now() - t1 < STEADY_S) {
+	for (;;) {
+		const double t = h_now() - t1;
+		const int done = t >= STEADY_S && cmds == 3 && d.count.commands - c0.commands >= 3 &&
+				 d.count.tracker_frames - c0.tracker_frames >= MIN_TRACKER_FRAMES &&
+				 d.count.pairs - c0.pairs >= MIN_PAIRS && d.collection.n > n0 && d.ticks - ticks0 >= 30;
+		if (done || t >= STEADY_MAX_S)
+			break;
 		if (cmds < 3 && h_now() - t1 > 1.0 * (cmds + 1)) {
 			send_cmd(cmds == 1 ? BUS_CMD_STOP_COLLECT : BUS_CMD_START_COLLECT, 10 + cmds);   /* not counted */
 			cmds++;
@@ -194,11 +204,12 @@ static void test_steady_loop_does_not_allocate(void **state)
 		armed = 0;
 		assert_int_equal(rc, EC_OK);
 	}
+	const double stretch_s = h_now() - t1;
 	unsigned long allocs = n_alloc - a0;
 	uint64_t frames = d.count.tracker_frames - c0.tracker_frames, pairs = d.count.pairs - c0.pairs;
-	print_message("steady %.1f s: %llu tracker frames, %llu images, %llu pairs, %u collected, %d status, %llu "
+	print_message("steady %.1f s (at least %.1f): %llu tracker frames, %llu images, %llu pairs, %u collected, %d status, %llu "
 		      "commands, %lu allocations in the loop\n",
-		      STEADY_S, (unsigned long long)frames,
+		      stretch_s, STEADY_S, (unsigned long long)frames,
 		      (unsigned long long)(d.count.camera_frames - c0.camera_frames), (unsigned long long)pairs,
 		      d.collection.n - n0, (d.ticks - ticks0) / 10, (unsigned long long)(d.count.commands - c0.commands),
 		      allocs);
