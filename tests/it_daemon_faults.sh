@@ -5,7 +5,7 @@
 #      lost, keeps the collected pairs, recovers when a new emulator comes up on the
 #      same port, collects again, and the calibration over both parts is still within
 #      0.5 degrees and 2 mm (the synthetic camera follows the new tracker session);
-#   2. the camera stalls (synthetic source held for 4 s): reported lost ("stalled")
+#   2. the camera stalls (synthetic source held for 8 s): reported lost ("stalled")
 #      while the tracker stays up, then up again;
 #   3. SIGKILL at random instants while calibrations are being saved: handeye.json is
 #      always absent or a complete, valid file, never torn, and a restarted daemon loads it.
@@ -39,8 +39,8 @@ sleep 2
 dm_sim_start
 dm_wait '.tracker == "up"' 20 || fail "tracker did not recover"
 echo "   tracker back: $(dm_status_json | jq -r .tracker_message)"
-# pairs come again (a loaded machine renders and detects slower: wait up to 20 s)
-dm_wait ".pairs_collected > $((n_lost + 30))" 20 || fail "collection did not resume: $n_lost -> $(pairs_now) pairs"
+# pairs come again (a loaded machine renders and detects slower: as long as the first 30)
+dm_wait ".pairs_collected > $((n_lost + 30))" 60 || fail "collection did not resume: $n_lost -> $(pairs_now) pairs"
 n_after=$(pairs_now)
 "$BIN/endocal" collect stop >/dev/null
 # --force: this checks X against the truth, not the acceptance gate. The synthetic camera
@@ -55,14 +55,16 @@ awk -v r="$rot" -v t="$trans" -v rt=$ROT_TOL_DEG -v tt=$TRANS_TOL_MM 'BEGIN { ex
 dm_daemon_stop
 [ "$DM_RC" = 0 ] || fail "exit status $DM_RC"
 
-echo "== 2. the camera stalls for 4 s"
-dm_daemon_start --set synth.stall_at_s=4 --set synth.stall_s=4
+echo "== 2. the camera stalls for 8 s"
+# LOST from 2 s without an image (CAM_STALL_NS) to the end of the stall: 6 s to be seen
+# by status samples, which come 1-3 s apart on a loaded machine (a 4 s stall left 2 s)
+dm_daemon_start --set synth.stall_at_s=4 --set synth.stall_s=8
 dm_wait '.tracker == "up" and .camera == "up"' 15 || fail "not up"
-dm_wait '.camera == "LOST"' 12 || fail "camera stall not reported"
+dm_wait '.camera == "LOST"' 16 || fail "camera stall not reported"
 s=$(dm_status_json)
 echo "   $(echo "$s" | jq -r '"camera " + .camera + ": " + .camera_message + "; tracker " + .tracker')"
 echo "$s" | jq -e '.tracker == "up" and (.camera_message | test("stall"))' >/dev/null || fail "stall status: $s"
-dm_wait '.camera == "up"' 12 || fail "camera did not come back after the stall"
+dm_wait '.camera == "up"' 16 || fail "camera did not come back after the stall"
 dm_daemon_stop
 [ "$DM_RC" = 0 ] || fail "exit status $DM_RC"
 
@@ -76,14 +78,21 @@ for i in 1 2 3; do
 		dm_wait '.has_result == true' 5 || fail "round $i: the saved calibration was not loaded"
 	fi
 	"$BIN/endocal" collect start >/dev/null
-	sleep 3
-	# --force: 3 s of pairs are below the acceptance gate's 60 frames; what is tested here
+	# pairs waited for, not timed (about 3 s of them on a quiet machine)
+	dm_wait '.pairs_collected >= 15' 60 || fail "round $i: fewer than 15 pairs in 60 s"
+	# --force: 15 pairs are below the acceptance gate's 60 frames; what is tested here
 	# is that a save cut by SIGKILL never leaves a torn file
 	for j in 1 2 3; do
 		"$BIN/endocal" request calibrate --force --timeout 0.05 >/dev/null 2>&1 || true
 		sleep "0.$((RANDOM % 9))$((RANDOM % 10))"
 		"$BIN/endocal" request calibrate --force --timeout 0.05 >/dev/null 2>&1 || true
 	done
+	# the first round is killed after a save has been made (the later requests' saves may
+	# still be under way), so that one file at least is there to stay whole; the others
+	# at random instants, whatever the machine's speed
+	if [ "$i" = 1 ]; then
+		dm_wait '.has_result == true' 60 || fail "round 1: no calibration saved in 60 s"
+	fi
 	sleep "0.$((RANDOM % 10))"
 	kill -9 "$DM_PID"
 	wait "$DM_PID" 2>/dev/null || true
