@@ -93,6 +93,7 @@ done
 {
 	echo '#!/bin/busybox sh'
 	echo '/bin/busybox --install -s /bin'
+	echo 'echo "it-vm: init"'
 	echo 'mount -t proc proc /proc; mount -t sysfs sys /sys; mount -t devtmpfs dev /dev'
 	for m in $order; do
 		if [ "$m" = vivid.ko ]; then echo "insmod /mods/$m n_devs=1 node_types=0x101 || echo 'it-vm: insmod $m failed'"
@@ -100,6 +101,7 @@ done
 	done
 	echo 'for i in 1 2 3 4 5 6 7 8 9 10; do [ -e /dev/video0 ] && break; sleep 0.2; done'
 	echo 'for i in 1 2 3 4 5 6 7 8 9 10; do [ -e /dev/video1 ] && break; sleep 0.2; done'
+	echo 'echo "it-vm: vivid loaded"'
 	echo '/bin/vivid_capture /dev/video0 20; r1=$?'
 	echo '/bin/vivid_capture --loop /dev/video0 /dev/video1 /board.pgm; r2=$?'
 	echo 'echo "it-vm: exit $((r1 | r2))"'
@@ -108,11 +110,27 @@ done
 chmod +x "$ird/init"
 (cd "$ird" && find . | cpio -o -H newc 2>/dev/null | gzip -1 >"$work/initrd.gz")
 
+# The VM runs as long as it makes progress: it is stopped when its console has printed
+# nothing for IDLE_S (the quiet boot up to the init's first line included), or after
+# MAX_S in all. Software emulation is slow under load: 16 s in the VM on a quiet
+# machine, 54-55 s at load 7 (nice 10, one busy loop beside it), 85 s was the limit.
+IDLE_S=${ENDOCAL_VIVID_IDLE_S:-120}
+MAX_S=${ENDOCAL_VIVID_MAX_S:-900}
 t0=$SECONDS
-timeout 85 qemu-system-x86_64 -accel tcg -cpu max -m 512 -smp 1 -display none -no-reboot -nodefaults \
+qemu-system-x86_64 -accel tcg -cpu max -m 512 -smp 1 -display none -no-reboot -nodefaults \
 	-kernel "$cache/root/boot/vmlinuz-$kver" -initrd "$work/initrd.gz" \
 	-append "console=ttyS0 quiet panic=-1" -serial stdio </dev/null >"$work/out" 2>"$work/qemu.err" &
 qpid=$!
+stopped=""
+last_size=-1 last_t=$SECONDS
+while kill -0 "$qpid" 2>/dev/null; do
+	size=$(stat -c %s "$work/out" 2>/dev/null || echo 0)
+	[ "$size" != "$last_size" ] && { last_size=$size; last_t=$SECONDS; }
+	if [ $((SECONDS - last_t)) -ge "$IDLE_S" ]; then stopped="nothing printed for $IDLE_S s"; break; fi
+	if [ $((SECONDS - t0)) -ge "$MAX_S" ]; then stopped="still running after $MAX_S s"; break; fi
+	sleep 1
+done
+[ -n "$stopped" ] && kill "$qpid" 2>/dev/null
 wait "$qpid" || true
 qpid=""
 sed -e 's/\r$//' "$work/out" | grep -e 'vivid_capture:' -e 'vivid_loop:' -e 'it-vm:' || true
@@ -123,7 +141,7 @@ if [ -z "$rc" ]; then
 		skip "qemu could not boot a VM here: $(head -n1 "$work/qemu.err")"
 	fi
 	tail -n 20 "$work/out" >&2
-	fail "the VM did not finish within 85 s"
+	fail "the VM did not finish: ${stopped:-qemu exited before the exit line} ($((SECONDS - t0)) s)"
 fi
 # the frame that went through the driver: back to an image (kept with ENDOCAL_KEEP=DIR)
 sed -e 's/\r$//' "$work/out" | awk '/^FRAME /{on=1; next} /^END$/{on=0} on' | tr -d '\n' | xxd -r -p >"$work/raw"

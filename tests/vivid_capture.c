@@ -4,8 +4,9 @@
  * (src/io/v4l2_source.c, linked statically with the image-source interface) through the
  * poll loop the daemon uses, once per pixel format, and checks what the daemon relies on:
  * the negotiated format and size, CLOCK_MONOTONIC time stamps (increasing, not in the
- * future, recent), increasing sequence numbers, the pixels (vivid's test pattern is not
- * flat), held-frame release, and service() staying quiet on a healthy device.
+ * future, recent), sequence numbers that never go back (vivid repeats one when it lags),
+ * the pixels (vivid's test pattern is not flat), held-frame release, and service()
+ * staying quiet on a healthy device.
  *
  *   vivid_capture DEVICE FRAMES     prints "vivid_capture: ok" and exits 0 on success
  *   vivid_capture --loop CAP OUT IMAGE.pgm
@@ -54,7 +55,7 @@ static int run(const char *dev, uint32_t fourcc, const char *name, int frames)
 	}
 	uint32_t w, h;
 	image_source_size(src, &w, &h);
-	int got = 0, bad = 0;
+	int got = 0, bad = 0, repeats = 0;
 	int64_t prev_t = 0, t_first = 0, t_last = 0, max_ahead = INT64_MIN;
 	uint32_t prev_seq = 0;
 	int64_t deadline = now_ns() + 20000000000;
@@ -82,10 +83,15 @@ static int run(const char *dev, uint32_t fourcc, const char *name, int frames)
 				       name, got, (long long)f.t_mono_ns, (long long)t, (long long)prev_t);
 				bad = 1;
 			}
-			if (got > 0 && f.sequence <= prev_seq) {
+			/* never backwards; the same number twice is vivid's own doing when its thread
+			 * lags (seen at nice 19 under load: 'sequence 6 after 6', time stamps still
+			 * increasing), and the source counts it as no loss: counted here, not failed */
+			if (got > 0 && f.sequence < prev_seq) {
 				printf("vivid_capture: %s: sequence %u after %u\n", name, f.sequence, prev_seq);
 				bad = 1;
 			}
+			if (got > 0 && f.sequence == prev_seq)
+				repeats++;
 			/* vivid's colour bars: distinct grey levels along a row */
 			int lo = 255, hi = 0;
 			for (uint32_t x = 0; x < f.width; x += 8) {
@@ -119,10 +125,10 @@ static int run(const char *dev, uint32_t fourcc, const char *name, int frames)
 	struct image_source_stats st;
 	image_source_get_stats(src, &st);
 	double fps = got > 1 ? (got - 1) / ((t_last - t_first) * 1e-9) : 0;
-	printf("vivid_capture: %s %ux%u: %d frames, %.1f fps, dropped %llu, error buffers %llu, losses %llu, stamp - "
-	       "dequeue time at most %+.1f ms\n",
+	printf("vivid_capture: %s %ux%u: %d frames, %.1f fps, dropped %llu, error buffers %llu, losses %llu, repeated "
+	       "sequence numbers %d, stamp - dequeue time at most %+.1f ms\n",
 	       name, w, h, got, fps, (unsigned long long)st.dropped, (unsigned long long)st.error_buffers,
-	       (unsigned long long)st.losses, max_ahead * 1e-6);
+	       (unsigned long long)st.losses, repeats, max_ahead * 1e-6);
 	if (got < frames || w != 640 || h != 480 || st.losses || st.held)
 		bad = 1;
 	image_source_close(src);
