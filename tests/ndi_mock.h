@@ -424,6 +424,17 @@ static int start(struct ndi_driver_config *c)
 	return ndi_driver_start(&drv, M.now);
 }
 
+/* A fresh world with n_roms tools (frame counter from 0, default firmware), the driver
+ * started with base_cfg and run for run_ms: tracking by then (asserted). */
+static void tracking_world(int n_roms, int64_t run_ms)
+{
+	setup_world(0, NULL);
+	struct ndi_driver_config c = base_cfg(n_roms);
+	assert_int_equal(start(&c), EC_OK);
+	run_until(M.now + run_ms * MS_);
+	assert_int_equal(ndi_driver_state(&drv), NDI_STATE_TRACKING);
+}
+
 static int group_setup(void **state)
 {
 	(void)state;

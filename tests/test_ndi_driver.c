@@ -145,11 +145,7 @@ static void test_tracking_map_and_wrap(void **state)
 static void test_no_malloc_while_tracking(void **state)
 {
 	(void)state;
-	setup_world(0, NULL);
-	struct ndi_driver_config c = base_cfg(2);
-	assert_int_equal(start(&c), EC_OK);
-	run_until(M.now + 2000 * MS_);
-	assert_int_equal(ndi_driver_state(&drv), NDI_STATE_TRACKING);
+	tracking_world(2, 2000);
 	size_t before = n_frames;
 	allocs = 0;
 	count_allocs = 1;
@@ -395,11 +391,7 @@ static void test_queue_overrun(void **state)
 static void test_feed_api(void **state)
 {
 	(void)state;
-	setup_world(0, NULL);
-	struct ndi_driver_config c = base_cfg(1);
-	assert_int_equal(start(&c), EC_OK);
-	run_until(M.now + 1500 * MS_);
-	assert_int_equal(ndi_driver_state(&drv), NDI_STATE_TRACKING);
+	tracking_world(1, 1500);
 	/* the caller reads the bytes itself: answer the next request by hand */
 	M.mute = 1;
 	int64_t t = M.now + 40 * MS_; /* frames move on meanwhile */

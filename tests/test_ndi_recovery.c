@@ -9,11 +9,7 @@
 static void test_timeout_retry_then_reconnect(void **state)
 {
 	(void)state;
-	setup_world(0, NULL);
-	struct ndi_driver_config c = base_cfg(1);
-	assert_int_equal(start(&c), EC_OK);
-	run_until(M.now + 1500 * MS_);
-	assert_int_equal(ndi_driver_state(&drv), NDI_STATE_TRACKING);
+	tracking_world(1, 1500);
 	/* 150 ms of silence: one or two timeouts, retries, no reconnect */
 	M.mute = 1;
 	run_until(M.now + 150 * MS_);
@@ -45,11 +41,7 @@ static void test_timeout_retry_then_reconnect(void **state)
 static void test_port_vanishes_backoff(void **state)
 {
 	(void)state;
-	setup_world(0, NULL);
-	struct ndi_driver_config c = base_cfg(1);
-	assert_int_equal(start(&c), EC_OK);
-	run_until(M.now + 1500 * MS_);
-	assert_int_equal(ndi_driver_state(&drv), NDI_STATE_TRACKING);
+	tracking_world(1, 1500);
 	M.vanish = 1;
 	M.present = 0;
 	int64_t t_lost = M.now;
@@ -85,11 +77,7 @@ static void test_rest_of_broken_reply_skipped(void **state)
 	/* a BX header rejected, then the rest of that reply: bytes that happen to read as an
 	 * ASCII line with a hex CRC ('ABCD1234' CR; float data can) are skipped with the rest,
 	 * not counted as a second CRC error: one damaged reply, one error, one retry */
-	setup_world(0, NULL);
-	struct ndi_driver_config c = base_cfg(1);
-	assert_int_equal(start(&c), EC_OK);
-	run_until(M.now + 1500 * MS_);
-	assert_int_equal(ndi_driver_state(&drv), NDI_STATE_TRACKING);
+	tracking_world(1, 1500);
 	M.mute = 1;
 	run_until(M.now + 5 * MS_);
 	assert_true(drv.waiting);
@@ -120,11 +108,7 @@ static void test_noise_ends_quiet_wait(void **state)
 	 * a line that never goes quiet (noise every 10 ms, device silent) must not hold it
 	 * there: the wait ends after the reply timeout, the request fails, and after the
 	 * retries the driver reconnects */
-	setup_world(0, NULL);
-	struct ndi_driver_config c = base_cfg(1);
-	assert_int_equal(start(&c), EC_OK);
-	run_until(M.now + 1500 * MS_);
-	assert_int_equal(ndi_driver_state(&drv), NDI_STATE_TRACKING);
+	tracking_world(1, 1500);
 	M.mute = 1;
 	run_until(M.now + 5 * MS_);
 	assert_true(drv.waiting);
@@ -166,11 +150,7 @@ static void test_late_reply_keeps_pairing(void **state)
 	 * frame of the first request: timed from the retry's send time it would move the
 	 * frame-number map ~80 ms later for good, and a new request sent on it would find
 	 * the retry's reply still due (one reply behind from then on) */
-	setup_world(0, NULL);
-	struct ndi_driver_config c = base_cfg(1);
-	assert_int_equal(start(&c), EC_OK);
-	run_until(M.now + 3000 * MS_);
-	assert_int_equal(ndi_driver_state(&drv), NDI_STATE_TRACKING);
+	tracking_world(1, 3000);
 	const size_t before = n_frames;
 	assert_true(before > 150);
 	const double err_before = max_map_error_ns(120, before);
@@ -225,11 +205,7 @@ static void test_bad_reply_while_draining(void **state)
 	/* a late reply, and the reply to the retry (sent at the timeout) damaged: that reply
 	 * answered the retry, so the driver asks again at once; it must not wait a reply
 	 * timeout of silence for an answer that has come, nor leave the damage unretried */
-	setup_world(0, NULL);
-	struct ndi_driver_config c = base_cfg(1);
-	assert_int_equal(start(&c), EC_OK);
-	run_until(M.now + 3000 * MS_);
-	assert_int_equal(ndi_driver_state(&drv), NDI_STATE_TRACKING);
+	tracking_world(1, 3000);
 	const struct ndi_driver_counters *k = ndi_driver_counters(&drv);
 	const uint64_t lost0 = k->frames_lost;
 	M.late_next = 1;
