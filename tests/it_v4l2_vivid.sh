@@ -114,12 +114,14 @@ chmod +x "$ird/init"
 # nothing for IDLE_S (the quiet boot up to the init's first line included), or after
 # MAX_S in all. Software emulation is slow under load: 16 s in the VM on a quiet
 # machine, 54-55 s at load 7 (nice 10, one busy loop beside it), 85 s was the limit.
+# loglevel=3 (as the cart VM): the kernel's error messages of a lagging guest stay off
+# the console that carries the frame's hex dump.
 IDLE_S=${ENDOCAL_VIVID_IDLE_S:-120}
 MAX_S=${ENDOCAL_VIVID_MAX_S:-900}
 t0=$SECONDS
 qemu-system-x86_64 -accel tcg -cpu max -m 512 -smp 1 -display none -no-reboot -nodefaults \
 	-kernel "$cache/root/boot/vmlinuz-$kver" -initrd "$work/initrd.gz" \
-	-append "console=ttyS0 quiet panic=-1" -serial stdio </dev/null >"$work/out" 2>"$work/qemu.err" &
+	-append "console=ttyS0 quiet loglevel=3 panic=-1" -serial stdio </dev/null >"$work/out" 2>"$work/qemu.err" &
 qpid=$!
 stopped=""
 last_size=-1 last_t=$SECONDS
@@ -149,7 +151,12 @@ sed -e 's/\r$//' "$work/out" | awk '/^FRAME /{on=1; next} /^END$/{on=0} on' | tr
 [ -n "${ENDOCAL_KEEP:-}" ] && cp "$work/looped.pgm" "$work/board.pgm" "$ENDOCAL_KEEP/"
 [ "$rc" = 0 ] && grep -q 'vivid_capture: ok' "$work/out" && grep -q 'vivid_loop: ok' "$work/out" ||
 	fail "the VM's test program exited $rc"
-[ "$(stat -c %s "$work/raw")" = $((640 * 480)) ] || fail "the dumped frame is $(stat -c %s "$work/raw") bytes"
+if [ "$(stat -c %s "$work/raw")" != $((640 * 480)) ]; then
+	[ -n "${ENDOCAL_KEEP:-}" ] && cp "$work/out" "$ENDOCAL_KEEP/vm-console.txt"
+	fail "the dumped frame is $(stat -c %s "$work/raw") bytes: $(sed -e 's/\r$//' "$work/out" |
+		awk '/^FRAME /{on=1; next} /^END$/{on=0} on { n++; if (length($0) != 128 || /[^0-9a-f]/) bad++ }
+		END { printf "%d lines of 4800, %d not of 128 hex digits", n, bad }')"
+fi
 "$E" pose "$work/looped.pgm" --intrinsics "$work/k.yml" --board 9x6 --square 5 --json >"$work/pose.json"
 jq -e '.found' "$work/pose.json" >/dev/null || fail "no pose in the looped frame: $(cat "$work/pose.json")"
 d=$(jq -n --slurpfile t "$work/truth.json" --slurpfile p "$work/pose.json" \
