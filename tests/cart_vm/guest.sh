@@ -56,17 +56,19 @@ report_unit() {
 	fi
 }
 # a loop of saves: a short collection, then calibrations one after the other (each saves
-# handeye.json); the host cuts the power at a random moment of it
+# handeye.json); the host cuts the power at a random moment of it. 20 pairs are below the
+# acceptance gate's 60 frames, so each save is forced (handeye.json says so): what is tested
+# here is the file surviving the cut, and pairs come at ~1 Hz under software emulation
 save_loop() {
 	runuser -u cartui -- endocal collect clear >/dev/null 2>&1
 	runuser -u cartui -- endocal collect start >/dev/null
-	wait_status '.pairs_collected >= 40' 600 || say "WARN fewer than 40 pairs in 600 s"
+	wait_status '.pairs_collected >= 20' 600 || say "WARN fewer than 20 pairs in 600 s"
 	runuser -u cartui -- endocal collect stop >/dev/null
 	say "SAVELOOP start uptime=$(up) $(file_line)"
 	n=0
 	while :; do
 		n=$((n + 1))
-		if runuser -u cartui -- endocal request calibrate --json >/tmp/r.json 2>/tmp/r.err; then
+		if runuser -u cartui -- endocal request calibrate --force --json >/tmp/r.json 2>/tmp/r.err; then
 			say "SAVED n=$n uptime=$(up) $(file_line)"
 		else
 			say "SAVE-FAILED n=$n $(head -c 300 /tmp/r.err)"
@@ -97,6 +99,7 @@ if grep -q 'endocal_it_top=1' /proc/cmdline; then
 		  for t in /proc/$(pidof endocald 2>/dev/null | cut -d' ' -f1)/task/*; do
 			[ -r "$t/stat" ] && echo "IT: cpu up=$(up) tid=${t##*/} $(sed 's/.*) //' "$t/stat" | awk '{ print "utime=" $12, "stime=" $13 }')"
 		  done
+		  echo "IT: top status $(status_json | jq -c '{pairs_collected, camera_hz, tracker_hz, pair_hz, drops_no_grid, drops_too_fast, drops_no_tracker}' 2>&1)"
 		  echo l >/proc/sysrq-trigger; sleep 1
 		  dmesg | tail -n 80 | grep -A14 'NMI backtrace for cpu' | grep -e 'Comm:' -e 'RIP:' -e '^ *\[[ 0-9.]*\]  [a-z_]' | tail -n 24 | sed 's/^/IT: bt /'
 		} >/dev/console 2>&1
