@@ -156,10 +156,12 @@ install)
 	runuser -u cartui -- endocal collect stop >/dev/null
 	say "collected $(status_json | jq -c '{pairs_collected, camera_hz, tracker_hz, pair_hz, drops_no_grid, drops_too_fast, drops_no_tracker}') in $(awk -v a="$t0" -v b="$(up)" 'BEGIN { printf "%.0f", b - a }') s"
 	say "latency $(runuser -u cartui -- endocal request latency --apply 2>&1 | tr '\n' ' ' | cut -c1-200)"
-	if runuser -u cartui -- endocal request calibrate --json >/tmp/r.json 2>/tmp/r.err; then
+	runuser -u cartui -- endocal request calibrate --json >/tmp/r.json 2>/tmp/r.err
+	rc=$?
+	if [ $rc = 0 ]; then
 		say "RESULT $(jq -c . /tmp/r.json)"
 	else
-		say "FAIL calibrate: $(cat /tmp/r.err)"
+		say "FAIL calibrate: exit $rc: $(cat /tmp/r.err) $(jq -c '{status, message, verdict, verdict_reasons, pairs, motions_used, predicted_rot_err_deg, predicted_trans_err_mm, quality}' /tmp/r.json 2>/dev/null || head -c 600 /tmp/r.json)"
 	fi
 	say "saved $(file_line) owner=$(stat -c %U:%G /var/lib/endocal/handeye.json 2>/dev/null)"
 	# the watchdog: the daemon's loop stopped

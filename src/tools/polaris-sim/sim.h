@@ -82,7 +82,7 @@ struct sim_stats {
 	uint64_t pvwr_commands;  /* ROM chunks written (PVWR answered OKAY) */
 	uint64_t connections, conn_closed, conn_dropped; /* tcp: clients accepted, closed, by --drop-conn */
 	long baud;
-	uint32_t first_tracking_frame;
+	uint32_t first_tracking_frame; /* the frame the motion's row 0 plays at: the first tracking reply after the first TSTART */
 	int tracking;
 };
 
@@ -107,6 +107,7 @@ struct sim_device {
 	int have_tracked;
 	int motion_restart;        /* the next TSTART restarts the motion at 0 (a new TCP client) */
 	int motion_origin_pending; /* motion time 0 is the tick of the next tracking reply */
+	int origin_first;          /* ... and that reply is the first since start-up: its frame is first_tracking_frame */
 	int next_tool;
 	int last_tracking;         /* the last command answered was TX/BX with data */
 	uint32_t last_reply_frame;

@@ -178,6 +178,13 @@ static int collect(struct sim_device *d, int64_t now_ns, struct sample *s, uint1
 		d->motion_origin_pending = 0;
 		motion_origin = tick_of(d, now_ns);
 		motion_carry = 0;
+		if (d->origin_first) {
+			/* the frame row 0 is played at, which tests compare the poses against (at
+			 * TSTART's own tick it was a frame early whenever a tick passed before the
+			 * first reply: it_ndi_track's session run on a loaded machine) */
+			d->origin_first = 0;
+			d->st.first_tracking_frame = sim_device_frame(d, now_ns);
+		}
 	}
 	*mt = motion_ticks(d, now_ns);
 	double tau = (double)*mt / d->rate_hz;
@@ -455,7 +462,8 @@ size_t sim_device_command(struct sim_device *d, const char *line, size_t len, in
 		if (first) {
 			d->have_tracked = 1;
 			d->t_track0_ns = now_ns; /* the fault clock: first TSTART ever */
-			d->st.first_tracking_frame = sim_device_frame(d, now_ns);
+			d->st.first_tracking_frame = sim_device_frame(d, now_ns);   /* until the first reply */
+			d->origin_first = 1;
 		}
 		if (first || d->motion_restart) {
 			/* motion time 0 at the first tracking reply after the first TSTART, and
