@@ -156,7 +156,9 @@ install)
 	runuser -u cartui -- endocal collect stop >/dev/null
 	say "collected $(status_json | jq -c '{pairs_collected, camera_hz, tracker_hz, pair_hz, drops_no_grid, drops_too_fast, drops_no_tracker}') in $(awk -v a="$t0" -v b="$(up)" 'BEGIN { printf "%.0f", b - a }') s"
 	say "latency $(runuser -u cartui -- endocal request latency --apply 2>&1 | tr '\n' ' ' | cut -c1-200)"
-	runuser -u cartui -- endocal request calibrate --json >/tmp/r.json 2>/tmp/r.err
+	# the offset refined with X (issue 11): with the coarse latency alone (183.5 ms measured
+	# through vivid's loop under software emulation) the gate refused a G spread of 5.3 mm
+	runuser -u cartui -- endocal request calibrate --estimate-offset --json >/tmp/r.json 2>/tmp/r.err
 	rc=$?
 	if [ $rc = 0 ]; then
 		say "RESULT $(jq -c . /tmp/r.json)"
