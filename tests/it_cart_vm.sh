@@ -130,7 +130,9 @@ boot() {
 	t0=$(date +%s.%N)
 	# mitigations=off: no page-table isolation, whose address-space switch at every system call
 	# costs software emulation a flush of its translation cache (a test VM: nothing to protect)
-	timeout "$boot_timeout" qemu-system-x86_64 -accel tcg -cpu max -m 1024 -smp 2 -display none -nodefaults -no-reboot \
+	# qemu itself is $qpid (no wrapper such as timeout(1) in between): SIGKILL to it is the
+	# power cut, and a wrapper killed instead left qemu running, holding the disk's lock
+	qemu-system-x86_64 -accel tcg -cpu max -m 1024 -smp 2 -display none -nodefaults -no-reboot \
 		-kernel "$BASE_KERNEL" -initrd "$BASE_INITRD" \
 		-append "root=/dev/vda rw console=ttyS0 quiet loglevel=3 mitigations=off systemd.show_status=0 panic=-1 endocal_it=$phase $extra${ENDOCAL_CART_VM_TOP:+ endocal_it_top=1}" \
 		-drive "file=$work/disk.img,format=raw,if=virtio,cache=none" \
@@ -151,7 +153,10 @@ boot() {
 			kill -9 "$qpid" 2>/dev/null && killed=1
 			break
 		fi
-		[ $SECONDS -lt $deadline ] || break
+		if [ $SECONDS -ge $deadline ]; then
+			kill -9 "$qpid" 2>/dev/null
+			break
+		fi
 		sleep 0.2
 	done
 	wait "$qpid" 2>/dev/null || true
@@ -222,9 +227,11 @@ read -r t_stop t_new wd_us rs_us < <(echo "$w" | sed -E 's/.*stopped_at=([0-9.]+
 fig "watchdog: SIGSTOP at ${t_stop} s, new endocald at ${t_new} s ($(awk -v a="$t_stop" -v b="$t_new" 'BEGIN { printf "%.1f", b - a }') s; WatchdogSec $wd_us + RestartSec $rs_us); journal: $(echo "$jw" | grep -i -m1 watchdog)"
 echo "$w" | grep -q 'restarts=1' || cv_fail "watchdog: $w"
 echo "$jw" | grep -qi 'watchdog timeout' || cv_fail "the journal does not say the watchdog fired: $jw"
-lim=$(awk -v w="$wd_us" -v r="$rs_us" 'BEGIN { sub(/s$/, "", w); sub(/s$/, "", r); print w + r + 0.5 }')
+# + 1 s: systemd's own steps (the kill, the restart job, the fork) under software emulation
+# (7.4 s measured for 5 + 2)
+lim=$(awk -v w="$wd_us" -v r="$rs_us" 'BEGIN { sub(/s$/, "", w); sub(/s$/, "", r); print w + r + 1 }')
 awk -v a="$t_stop" -v b="$t_new" -v l="$lim" 'BEGIN { exit !(b - a <= l) }' ||
-	cv_fail "restart after the SIGSTOP took longer than WatchdogSec + RestartSec (+0.5 s): $t_stop -> $t_new"
+	cv_fail "restart after the SIGSTOP took longer than WatchdogSec + RestartSec (+1 s): $t_stop -> $t_new"
 [ "$(it after_watchdog)" = "active=active" ] || cv_fail "not active again after the watchdog restart: $(it after_watchdog)"
 
 # ---- 2: reboot on the same disk, then the first power cut ----
