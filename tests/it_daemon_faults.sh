@@ -36,8 +36,13 @@ echo "   tracker reported lost with $n_lost pairs collected"
 [ "$n_lost" -ge 30 ] || fail "only $n_lost pairs before the loss"
 sleep 2
 [ "$(pairs_now)" -ge "$n_lost" ] || fail "pairs lost while the tracker was away"
-dm_sim_start
+# the device comes back still at 115200 (its power stayed on): the daemon's probe at 9600
+# needs a break, and the break's side channel must reach the new emulator, not the pid it
+# had at start-up (a lost INIT reply after the reopen needed the same on a loaded CI machine,
+# and the daemon sent its breaks to the old pid: "tracker did not recover")
+dm_sim_start --boot-baud 115200
 dm_wait '.tracker == "up"' 20 || fail "tracker did not recover"
+grep -q 'sending a serial break' "$WORK/endocald.log" || fail "the restarted tracker was reached without a break"
 echo "   tracker back: $(dm_status_json | jq -r .tracker_message)"
 # pairs come again (a loaded machine renders and detects slower: as long as the first 30)
 dm_wait ".pairs_collected > $((n_lost + 30))" 60 || fail "collection did not resume: $n_lost -> $(pairs_now) pairs"

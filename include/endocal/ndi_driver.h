@@ -155,6 +155,9 @@ struct ndi_driver_config {
 	const char *rom_path[NDI_MAX_TOOLS];  /* passive tool definitions, loaded in order
 	                                         (read and their names copied by init) */
 	int break_pid;                        /* tty transport: SIGUSR1 on break (emulator) */
+	const char *break_pidfile;            /* or NULL; else the pid is read from this file at
+	                                         every break (copied by init): an emulator
+	                                         restarted meanwhile has a new pid */
 	/* timing, ms; 0 -> the default in brackets */
 	int reply_timeout_ms;                 /* [250] short commands, BX/TX */
 	int long_timeout_ms;                  /* [3000] INIT, COMM, PINIT, PENA, TSTART */
@@ -270,6 +273,7 @@ struct ndi_driver {
 	struct ndi_driver_config cfg;
 	char port_path[SERIAL_PATH_MAX];
 	char rom_name[NDI_MAX_TOOLS][SERIAL_PATH_MAX];
+	char break_pidfile[SERIAL_PATH_MAX];
 	struct serial_port port;
 	struct ndi_proto_parser parser;
 	struct ndi_reply reply;

@@ -64,7 +64,7 @@ static const struct key keys[] = {
 	{"serial.transport", K_STR, F(serial_transport), 0, 0, transports, 0,
 	 "serialport (libserialport), tty (termios: pseudo-terminals, the emulator) or tcp (Polaris Vega/Lyra over Ethernet)"},
 	{"serial.break_pidfile", K_STR, F(serial_break_pidfile), 0, 0, NULL, 0,
-	 "tty transport only: pid file of the emulator, signalled SIGUSR1 as the serial break"},
+	 "tty transport only: pid file of the emulator, signalled SIGUSR1 as the serial break (read again at each break)"},
 	{"tracker.mode", K_CHOICE, F(tracker_mode), 0, 0, tracker_modes, 0, "auto, bx or tx replies"},
 	{"tool", K_TOOL, F(tool_rom), 0, 0, NULL, 0, "tool ROM file (repeat per tool, in order; empty clears)"},
 	{"tracker.marker_tool", K_U32, F(marker_tool), 0, CONFIG_MAX_TOOLS - 1, NULL, 0,

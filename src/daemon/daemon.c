@@ -363,8 +363,10 @@ static int init(struct daemon *d, const struct config *cfg, char *err, size_t er
 		nc.rom_path[i] = d->cfg.tool_rom[i];
 		tool_name_of(cfg->tool_rom[i], d->tool_name[i], BUS_ID_LEN);
 	}
-	if (cfg->serial_break_pidfile[0])
+	if (cfg->serial_break_pidfile[0]) {
 		nc.break_pid = read_pidfile(cfg->serial_break_pidfile);
+		nc.break_pidfile = cfg->serial_break_pidfile;
+	}
 	nc.log = daemon_tracker_log;
 	nc.log_ctx = d;
 	rc = ndi_driver_init(&d->drv, &nc);

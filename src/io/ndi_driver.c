@@ -198,6 +198,8 @@ int ndi_driver_init(struct ndi_driver *d, const struct ndi_driver_config *cfg)
 	d->cfg.log = cfg->log;
 	serial_port_init(&d->port, d->cfg.transport);
 	d->port.break_pid = d->cfg.break_pid;
+	snprintf(d->break_pidfile, sizeof d->break_pidfile, "%s", d->cfg.break_pidfile ? d->cfg.break_pidfile : "");
+	d->cfg.break_pidfile = NULL;
 	ndi_proto_init(&d->parser);
 	d->baud_target = d->cfg.baud;
 	d->backoff_ns = (int64_t)d->cfg.backoff_min_ms * MS;

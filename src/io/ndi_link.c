@@ -166,6 +166,18 @@ void ndi_drv_go_break(struct ndi_driver *d, int64_t now, const char *why)
 	if (d->state != NDI_STATE_BREAK)
 		return;
 	ndi_proto_flush(&d->parser);
+	if (d->break_pidfile[0]) {
+		/* the emulator's side channel: its pid now (it may have been restarted) */
+		FILE *f = fopen(d->break_pidfile, "r");
+		int pid = 0;
+		if (f) {
+			if (fscanf(f, "%d", &pid) != 1)
+				pid = 0;
+			fclose(f);
+		}
+		if (pid > 0)
+			d->port.break_pid = pid;
+	}
 	int rc = d->port.ops->set_break(&d->port, 1);
 	if (rc != EC_OK) {
 		d->count.port_lost++;

@@ -625,6 +625,8 @@ static void usage(FILE *f)
 		"  --session CSV        tool 0 follows the hand poses H of an endocal synth session\n"
 		"  (default: a built-in smooth motion for every tool)\n"
 		"  --rate HZ            frame rate [60]    --frame-start N   first frame number [0]\n"
+		"  --boot-baud B        the device's rate at start [9600]: one whose power stayed on at\n"
+		"                       another rate, which a host probing at 9600 must break to reach\n"
 		"  --firmware TAG       Freeze Tag in VER [polaris-sim 001]\n"
 		"  --stale N            N handles waiting to be freed at power-up\n"
 		"  --active N           N wired (active) tools plugged in (ports 1..N, handles 1..N)\n"
@@ -656,6 +658,7 @@ int main(int argc, char **argv)
 {
 	static struct sim s;
 	const char *pidfile = NULL, *traj = NULL, *session = NULL, *frame_log = NULL;
+	double boot_baud = 0;
 	uint64_t seed = 1;
 	s.master = s.slave_keep = s.listen_fd = -1;
 	s.reset_ms = 50;
@@ -664,13 +667,14 @@ int main(int argc, char **argv)
 	s.dev.firmware = "polaris-sim 001";
 	s.dev.fault.missing_tool = -1;
 	s.dev.fault.oov_tool = -1;
-	enum { O_LINK = 256, O_TTY, O_PID, O_STATS, O_FLOG, O_TRAJ, O_SESS, O_RATE, O_FSTART, O_FW, O_STALE,
+	enum { O_LINK = 256, O_TTY, O_PID, O_STATS, O_FLOG, O_TRAJ, O_SESS, O_RATE, O_FSTART, O_BOOTBAUD, O_FW, O_STALE,
 	       O_RESETMS, O_DUR, O_SEED, O_CRC, O_DROP, O_GARB, O_SPLIT, O_MISS, O_IR, O_STALL, O_HANG,
 	       O_HANGUP, O_QUIET, O_SLOG, O_CDELAY, O_LATE, O_TCP, O_DROPC, O_ACTIVE, O_SYSB, O_OOV, O_FUNTIL, O_HELP };
 	static const struct option opts[] = {
 		{"link", 1, 0, O_LINK},         {"tty", 1, 0, O_TTY},         {"pidfile", 1, 0, O_PID},
 		{"stats", 1, 0, O_STATS},       {"frame-log", 1, 0, O_FLOG},  {"trajectory", 1, 0, O_TRAJ},
 		{"session", 1, 0, O_SESS},      {"rate", 1, 0, O_RATE},       {"frame-start", 1, 0, O_FSTART},
+		{"boot-baud", 1, 0, O_BOOTBAUD},
 		{"firmware", 1, 0, O_FW},       {"stale", 1, 0, O_STALE},     {"reset-ms", 1, 0, O_RESETMS},
 		{"duration", 1, 0, O_DUR},      {"seed", 1, 0, O_SEED},       {"crc-rate", 1, 0, O_CRC},
 		{"drop-rate", 1, 0, O_DROP},    {"garbage-rate", 1, 0, O_GARB}, {"split", 0, 0, O_SPLIT},
@@ -716,6 +720,7 @@ int main(int argc, char **argv)
 		case O_SESS: session = optarg; break;
 		case O_RATE: bad = num(optarg, 1, 1000, &s.dev.rate_hz); break;
 		case O_FSTART: s.dev.frame_start = (uint32_t)strtoul(optarg, NULL, 0); break;
+		case O_BOOTBAUD: bad = num(optarg, 9600, 1228739, &boot_baud); break;
 		case O_FW: s.dev.firmware = optarg; break;
 		case O_STALE: bad = num(optarg, 0, SIM_MAX_HANDLES, &dummy); s.dev.stale_at_boot = (int)dummy; break;
 		case O_RESETMS: bad = num(optarg, 0, 60000, &dummy); s.reset_ms = (int)dummy; break;
@@ -816,6 +821,11 @@ int main(int argc, char **argv)
 	}
 	int64_t t_start = now_ns();
 	sim_device_boot(&s.dev, t_start);
+	if (boot_baud > 0) {
+		/* its power stayed on while the host went away: still at the rate set before */
+		s.dev.baud = (long)boot_baud;
+		s.dev.st.baud = (long)boot_baud;
+	}
 	write_stats(&s);
 
 	while (!got_term) {
