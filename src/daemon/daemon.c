@@ -155,18 +155,6 @@ static void tool_name_of(const char *path, char *out, size_t cap)
 	out[n] = 0;
 }
 
-static int read_pidfile(const char *path)
-{
-	FILE *f = fopen(path, "r");
-	if (!f)
-		return 0;
-	int pid = 0;
-	if (fscanf(f, "%d", &pid) != 1)
-		pid = 0;
-	fclose(f);
-	return pid;
-}
-
 
 static void raise_priority(struct daemon *d)
 {
@@ -363,10 +351,8 @@ static int init(struct daemon *d, const struct config *cfg, char *err, size_t er
 		nc.rom_path[i] = d->cfg.tool_rom[i];
 		tool_name_of(cfg->tool_rom[i], d->tool_name[i], BUS_ID_LEN);
 	}
-	if (cfg->serial_break_pidfile[0]) {
-		nc.break_pid = read_pidfile(cfg->serial_break_pidfile);
-		nc.break_pidfile = cfg->serial_break_pidfile;
-	}
+	if (cfg->serial_break_pidfile[0])
+		nc.break_pidfile = cfg->serial_break_pidfile;   /* read by the driver at each break */
 	nc.log = daemon_tracker_log;
 	nc.log_ctx = d;
 	rc = ndi_driver_init(&d->drv, &nc);

@@ -142,6 +142,20 @@ void ndi_drv_set_host_baud(struct ndi_driver *d, long baud, int64_t now)
 	}
 }
 
+/* The pid in FILE (the emulator's, now: it may have been restarted since), else OLD. A
+ * break is rare and the file one line: read where the break is sent. */
+static int pidfile_pid(const char *file, int old)
+{
+	FILE *f = fopen(file, "r");
+	int pid = 0;
+	if (f) {
+		if (fscanf(f, "%d", &pid) != 1)
+			pid = 0;
+		fclose(f);
+	}
+	return pid > 0 ? pid : old;
+}
+
 void ndi_drv_go_break(struct ndi_driver *d, int64_t now, const char *why)
 {
 	if (d->port.ops->no_line) {
@@ -166,18 +180,8 @@ void ndi_drv_go_break(struct ndi_driver *d, int64_t now, const char *why)
 	if (d->state != NDI_STATE_BREAK)
 		return;
 	ndi_proto_flush(&d->parser);
-	if (d->break_pidfile[0]) {
-		/* the emulator's side channel: its pid now (it may have been restarted) */
-		FILE *f = fopen(d->break_pidfile, "r");
-		int pid = 0;
-		if (f) {
-			if (fscanf(f, "%d", &pid) != 1)
-				pid = 0;
-			fclose(f);
-		}
-		if (pid > 0)
-			d->port.break_pid = pid;
-	}
+	if (d->break_pidfile[0])
+		d->port.break_pid = pidfile_pid(d->break_pidfile, d->port.break_pid);
 	int rc = d->port.ops->set_break(&d->port, 1);
 	if (rc != EC_OK) {
 		d->count.port_lost++;
